@@ -5,11 +5,11 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .commands import design, equilibrium, simulate
+from .commands import controller, design, equilibrium, plant, simulate
 from .output import emit_json
 from .schema import ConfigError
 
-COMMANDS = (equilibrium, simulate, design)
+COMMANDS = (equilibrium, simulate, design, plant, controller)
 
 
 # Subcommands whose parser lives with their component: `drogue-hil NAME ARGS` is `main(ARGS)` there.
@@ -17,6 +17,8 @@ DELEGATED = {
     "turbulence": ("plant.turbulence.cli", "write a Dryden turbulence series (t_s,u_mps,v_mps,w_mps) to CSV"),
     "mesh": ("plant.flowfield.generate", "generate or inspect CFD stand-in meshes (mesh generate/info)"),
     "router": ("link.router", "a Zenoh router for runs across two hosts"),
+    "record": ("telemetry.recorder", "the telemetry recorder process: every message of a run into Rerun and a .tlog"),
+    "review": ("telemetry.review", "metrics, plots and a report of recorded flights (.rrd)"),
 }
 
 
@@ -47,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"drogue-hil {args.command}: configuration error: {exc}", file=sys.stderr)
         return 2
-    except (ValueError, NotImplementedError, FileNotFoundError, RuntimeError) as exc:
+    except (ValueError, NotImplementedError, FileNotFoundError, RuntimeError, TimeoutError) as exc:
         print(f"drogue-hil {args.command}: {exc}", file=sys.stderr)
         return 2
     if isinstance(result, int):

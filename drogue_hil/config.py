@@ -179,6 +179,31 @@ class Design:
 
 
 @dataclass(frozen=True)
+class Link:
+    """The two-process bench (``drogue-hil run``, ``plant``, ``controller``): time mode, impairments, fail-safes."""
+
+    mode: str = param("realtime", choices=("realtime", "lockstep"),
+                      doc="realtime: paced on the monotonic clock; lockstep: the plant waits for each command")
+    profile: str = param("", doc="link impairment profile: a name under configs/links/ or a TOML path; '' = none")
+    plant_command_timeout_s: float = param(0.1, unit="s", min=0.01, max=10.0,
+                                           doc="no valid fin command for this long: the plant's servo fail-safe")
+    plant_failsafe: str = param("trim", choices=("trim", "hold"),
+                                doc="plant fail-safe: drive the fins to trim, or hold the last applied command")
+    peer_timeout_s: float = param(3.0, unit="s", min=0.1, max=600.0,
+                                  doc="wall time without a message from the peer before it counts as gone")
+    meet_timeout_s: float = param(60.0, unit="s", min=1.0, max=3600.0,
+                                  doc="wall time the processes wait to find each other at start")
+    signing_key_env: str = param("DROGUE_HIL_SIGNING_KEY",
+                                 doc="environment variable holding the command-signing key (64 hex digits)")
+    signing_key_file: str = param("", doc="file holding the signing key instead ('' = use the variable)")
+    key_root: str = param("drogue", doc="first chunk of every Zenoh key (keys are <key_root>/<run id>/...)")
+    realtime_spin_us: float = param(300.0, unit="us", min=0.0, max=5000.0,
+                                    doc="realtime pacing: sleep until this long before the deadline, then spin")
+    telemetry_rate_hz: float = param(100.0, unit="Hz", min=1.0, max=1000.0,
+                                     doc="rate of the plant's telemetry records (hose nodes, loads) in a run")
+
+
+@dataclass(frozen=True)
 class Config:
     """A complete, validated bench configuration."""
 
@@ -195,6 +220,7 @@ class Config:
     fins: Fins = section(Fins)
     design: Design = section(Design)
     sensors: SensorParams = section(SensorParams)
+    link: Link = section(Link)
     source: str = param("<defaults>", doc="file the configuration was read from")
 
 

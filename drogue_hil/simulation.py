@@ -112,102 +112,55 @@ def load_controller(cfg: Config):
 
 
 def simulate(cfg: Config, *, control: bool = True, seed: int | None = None, duration_s: float | None = None,
-             progress=None) -> dict:
+             progress=None, up=None, down=None) -> dict:
     """Run a scenario in process; returns the summary of DESIGN.md plus recorded series.
 
-    With ``control`` the flight-controller law runs every controller period on the latest sensor
-    samples and its command drives the servos; without, the fins hold their trim angles. The
-    returned dict has the JSON summary keys and a private ``_series`` entry for plots and tests.
+    The plant side (:class:`drogue_hil.plant_side.PlantSide`) and the controller side
+    (:class:`flight_controller.runner.ControllerSide`) are the very objects the two processes run;
+    here they are called directly, every sample and command passed through its MAVLink encoding
+    (:func:`link.messages.quantize`) so that a lockstep run over the wire sees bit-identical values.
+    With ``control`` the law runs every controller period on the newest samples; without, every
+    tick commands the trim angles (PASSIVE). ``up``/``down`` are link impairment profiles applied
+    in sim time. The returned dict has the JSON summary keys and a private ``_series`` entry.
     """
-    from flight_controller.measurements import MeasurementLatch
+    from flight_controller.runner import ControllerSide
+    from link.impairments import NONE
     from link.messages import quantize
-    from plant.actuators import make_actuators
-    from plant.fins.servo import ServoParams
-    from plant.sensors import SensorParams, SensorSuite, SensorTruth
+
+    from .plant_side import PlantSide
 
     t_wall0 = time.perf_counter()
-    gains = law = None
-    if control:
-        gains, law = load_controller(cfg)
-    s = setup_run(cfg, seed=seed, duration_s=duration_s, progress=progress,
-                  u_trim_rad=None if gains is None else gains.u_trim_rad)
-    sp = ServoParams(tau_s=cfg.fins.servo_tau_s, rate_max_deg_s=cfg.fins.servo_rate_max_deg_s,
-                     encoder_bits=cfg.fins.encoder_bits)
-    act = make_actuators(s.table, s.u_trim, sp.tau_s, sp.rate_max_rad_s, sp.quant_rad)
-    env = hold_steady_fields(s.env) if cfg.integration.steady_fields == "held_per_step" else s.env
-    plant = Plant(s.model, env, s.reference.state(), cfg.integration.dt_ns, actuators=act)
-    sensor_params = SensorParams.ideal(cfg.sensors) if cfg.scenario.ideal_sensors else cfg.sensors
-    sensor_seed = int(np.random.SeedSequence(s.seed).spawn(1)[0].generate_state(1)[0])
-    sensors = SensorSuite(sensor_params, sensor_seed, step_ns=cfg.integration.dt_ns)
-    latch = MeasurementLatch()
-
-    dt_ns = cfg.integration.dt_ns
-    record_ns = int(round(1e9 / cfg.scenario.record_rate_hz))
-    tick_ns = int(round(1e9 / cfg.design.controller_rate_hz))
-    chunk_ns = math.gcd(record_ns, tick_ns, *(p.period_ns for p in (sensor_params.imu, sensor_params.ahrs,
-                                                                    sensor_params.dgps)))
-    if chunk_ns % dt_ns:
-        raise ValueError(f"{cfg.source}: record, controller and sensor periods must be multiples of "
-                         f"integration.dt_ns = {dt_ns}")
-    n_chunks = int(round(s.duration_s * 1e9 / chunk_ns))
-    t, p, fins, cmds, modes = [0.0], [plant.truth().p_D_T], [act.angle_rad.copy()], [act.cmd_rad.copy()], []
-    failsafe_events = 0
-    last_mode = None
-    t_sim0 = time.perf_counter()
+    gains, law = load_controller(cfg)
+    s = setup_run(cfg, seed=seed, duration_s=duration_s, progress=progress, u_trim_rad=gains.u_trim_rad)
+    ps = PlantSide(cfg, s, up=up or NONE, down=down or NONE)
+    cs = ControllerSide(law if control else None, gains.u_trim_rad)
     controller_s = 0.0
-    max_drift = 0.0
-    for k in range(1, n_chunks + 1):
-        plant.advance(chunk_ns // dt_ns)
-        now = plant.t_ns
-        if now >= sensors.next_due_ns:
-            tr = plant.truth()
-            for sample in sensors.step(now, SensorTruth(tr.p_D_T, tr.a_D_T, tr.q_TB, tr.w_B, s.model.g)):
-                # as the wire would deliver it (float32 fields, rounded stamps): a lockstep run over
-                # the link then sees exactly what this in-process run sees
-                latch.add(quantize(sample))
-        if law is not None and now % tick_ns == 0:
-            c0 = time.perf_counter()
-            cmd = law.step(now, latch.snapshot())
-            controller_s += time.perf_counter() - c0
-            plant.command_fins(cmd.u_rad)
-            mode = cmd.mode.name
-            if mode != last_mode and mode == "FAILSAFE" and last_mode is not None:
-                failsafe_events += 1
-            last_mode = mode
-            modes.append(mode)
-        if now % record_ns == 0:
-            t.append(now * 1e-9)
-            p.append(plant.y[3 * (s.model.n - 1): 3 * s.model.n].copy())
-            fins.append(act.angle_rad.copy())
-            cmds.append(act.cmd_rad.copy())
-        if k % 200 == 0:
-            max_drift = max(max_drift, plant.link_length_error())
-            if progress:
-                progress(f"t = {now * 1e-9:.2f} s")
+    t_sim0 = time.perf_counter()
+    for t_k in range(ps.tick_ns, ps.end_ns + 1, ps.tick_ns):
+        for sample in ps.advance_to(t_k):
+            cs.offer(quantize(sample))
+        c0 = time.perf_counter()
+        cmd = cs.tick(t_k)
+        controller_s += time.perf_counter() - c0
+        ps.push_command(quantize(cmd))
+        if progress and t_k % 1_000_000_000 == 0:
+            progress(f"t = {t_k * 1e-9:.2f} s")
     sim_wall = time.perf_counter() - t_sim0
-    max_drift = max(max_drift, plant.link_length_error())
-    t, p = np.asarray(t), np.asarray(p)
-    m = deviation_metrics(t, p, s.p_ref_T, cfg.scenario.settling_s, cfg.scenario.capture_radius_m)
-    n_ticks = max(len(modes), 1)
+    n_ticks = max(sum(cs.mode_ticks.values()), 1)
+    summary = ps.summary()
     return {
         "scenario": cfg.meta.name,
         "seed": s.seed,
         "control": control,
-        **m,
-        "duration_s": s.duration_s,
+        **summary,
         "wall_s": time.perf_counter() - t_wall0,
-        "realtime_factor": s.duration_s / sim_wall if sim_wall > 0 else None,
-        "trajectory_digest": trajectory_digest(p),
-        "out_of_mesh_lookups": plant.out_of_mesh_lookups,
-        "reference_position_m": s.p_ref_T,
+        "realtime_factor": summary["duration_s"] / sim_wall if sim_wall > 0 else None,
         "disturbances": {"wake": cfg.wake.enabled, "bow_wave": cfg.bow_wave.enabled,
                          "turbulence": cfg.turbulence.enabled},
         "sensors": "ideal" if cfg.scenario.ideal_sensors else "noisy",
         "controller": cfg.scenario.controller_law if control else None,
         "controller_tick_us": controller_s / n_ticks * 1e6 if control else None,
-        "failsafe_events": failsafe_events,
-        "controller_modes": {mname: modes.count(mname) for mname in sorted(set(modes))},
-        "max_link_length_error": max_drift,
-        "segments": s.model.n,
-        "_series": {"t_s": t, "p_D_T": p, "fin_rad": np.asarray(fins), "cmd_rad": np.asarray(cmds)},
+        "failsafe_events": cs.failsafe_entries + ps.failsafe_events,
+        "controller_modes": dict(sorted(cs.mode_ticks.items())),
+        "_series": ps.series_arrays(),
     }

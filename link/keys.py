@@ -8,6 +8,7 @@ Every key lives under one prefix, by default ``drogue/<run_id>``::
     <prefix>/cmd/fins             HIL_ACTUATOR_CONTROLS (signed)  controller -> plant
     <prefix>/heartbeat/<component>  HEARTBEAT          every process
     <prefix>/truth/state          HIL_STATE_QUATERNION plant -> telemetry
+    <prefix>/sync/step            TIMESYNC (lockstep step marker)  plant -> controller
     <prefix>/telemetry/<name>     anything a process publishes for the recorder only
 
 The prefix and every name must form a concrete Zenoh key expression: non-empty chunks separated by
@@ -110,6 +111,10 @@ class Keys:
     def truth(self) -> str:
         return self._join("truth", "state")
 
+    @property
+    def step(self) -> str:
+        return self._join("sync", "step")
+
     def heartbeat(self, component: str) -> str:
         """Heartbeat key of one component (a single chunk, e.g. ``"plant"``)."""
         if isinstance(component, str) and "/" in component:
@@ -146,4 +151,5 @@ class Keys:
         return self._join("**")
 
 
-_STREAM_KEYS = {"imu": "imu", "attitude": "attitude", "dgps": "dgps", "fins": "fins", "truth": "truth"}
+_STREAM_KEYS = {"imu": "imu", "attitude": "attitude", "dgps": "dgps", "fins": "fins", "truth": "truth",
+                "step": "step"}

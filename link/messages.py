@@ -79,14 +79,14 @@ from pymavlink.dialects.v20 import common as mav
 
 from .samples import (
     COMPONENTS, COMPONENTS_BY_ADDRESS, CONTROLLER, PLANT, AttitudeSample, Component, DgpsSample,
-    FinCommand, FinMode, Heartbeat, ImuSample, Sample, State, TruthSample, quat_norm_ok,
+    FinCommand, FinMode, Heartbeat, ImuSample, Sample, State, StepMarker, TruthSample, quat_norm_ok,
 )
 from .sequence import SequenceStats, SequenceTracker, Verdict
 from .signing import SignatureChecker, SigningKey, configure_receiver, configure_sender
 
 __all__ = [
     "Stream", "Encoder", "Decoder", "DecodeStats", "FrameInfo", "quantize", "stream_of",
-    "ImuSample", "AttitudeSample", "DgpsSample", "FinCommand", "TruthSample", "Heartbeat",
+    "ImuSample", "AttitudeSample", "DgpsSample", "FinCommand", "TruthSample", "Heartbeat", "StepMarker",
     "FinMode", "State", "Component", "PLANT", "CONTROLLER", "COMPONENTS",
     "G0_MPS2", "IMU_FIELDS_UPDATED", "FIN_MODE_FLAGS",
 ]
@@ -117,6 +117,7 @@ class Stream(enum.Enum):
     FINS = "fins"
     HEARTBEAT = "heartbeat"
     TRUTH = "truth"
+    STEP = "step"
 
 
 class _Invalid(Exception):
@@ -286,6 +287,19 @@ def _unpack_truth(msg, _src) -> TruthSample:
         msg.true_airspeed / 100.0, msg.ind_airspeed / 100.0)
 
 
+# TIMESYNC carries the lockstep marker: ts1 the plant's sim time (ns), tc1 the sensor frames sent
+# so far, negated on the final step (a count is never negative, so the sign is free to use).
+def _pack_step(m: mav.MAVLink, s: StepMarker):
+    return m.timesync_encode(-s.frames_sent - 1 if s.final else s.frames_sent, s.t_ns)
+
+
+def _unpack_step(msg, _src) -> StepMarker:
+    if msg.ts1 < 0:
+        raise _Invalid(f"step time {msg.ts1} < 0")
+    final = msg.tc1 < 0
+    return StepMarker(msg.ts1, -msg.tc1 - 1 if final else msg.tc1, final)
+
+
 @dataclass(frozen=True)
 class _Codec:
     stream: Stream
@@ -311,6 +325,8 @@ _CODECS: dict[Stream, _Codec] = {c.stream: c for c in (
            frozenset(c.address for c in COMPONENTS.values()), False, _pack_heartbeat, _unpack_heartbeat),
     _Codec(Stream.TRUTH, mav.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, mav.MAVLink_hil_state_quaternion_message,
            TruthSample, frozenset({PLANT.address}), False, _pack_truth, _unpack_truth),
+    _Codec(Stream.STEP, mav.MAVLINK_MSG_ID_TIMESYNC, mav.MAVLink_timesync_message, StepMarker,
+           frozenset({PLANT.address}), False, _pack_step, _unpack_step),
 )}
 _CODEC_OF_TYPE: dict[type, _Codec] = {c.sample_type: c for c in _CODECS.values()}
 

@@ -282,7 +282,35 @@ class Heartbeat:
         object.__setattr__(self, "state", State(self.state))
 
 
-Sample = ImuSample | AttitudeSample | DgpsSample | FinCommand | TruthSample | Heartbeat
+@dataclass(frozen=True)
+class StepMarker:
+    """End of one lockstep step on the plant's side (TIMESYNC, plant -> controller).
+
+    Attributes
+    ----------
+    t_ns : int
+        Sim time the plant has reached, ns; the controller's command for this instant is what the
+        plant waits for next.
+    frames_sent : int
+        Sensor frames the plant has published since the run began (all sensor streams together):
+        the controller ticks once it has received that many, so it never ticks on a partial step.
+    final : bool
+        The run ends at ``t_ns``: no command is awaited.
+    """
+
+    t_ns: int
+    frames_sent: int
+    final: bool = False
+
+    def __post_init__(self):
+        _fix(self, {})
+        if isinstance(self.frames_sent, bool) or int(self.frames_sent) < 0:
+            raise ValueError(f"frames_sent must be a count >= 0, got {self.frames_sent!r}")
+        object.__setattr__(self, "frames_sent", int(self.frames_sent))
+        object.__setattr__(self, "final", bool(self.final))
+
+
+Sample = ImuSample | AttitudeSample | DgpsSample | FinCommand | TruthSample | Heartbeat | StepMarker
 
 
 def quat_norm_ok(q: Quat, tol: float = 1e-3) -> bool:

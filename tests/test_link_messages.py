@@ -451,10 +451,12 @@ def test_default_keys():
     assert (k.imu, k.attitude, k.dgps) == ("drogue/run-42/sensors/imu", "drogue/run-42/sensors/attitude",
                                            "drogue/run-42/sensors/dgps")
     assert k.fins == "drogue/run-42/cmd/fins" and k.truth == "drogue/run-42/truth/state"
+    assert k.step == "drogue/run-42/sync/step"
     assert k.heartbeat("plant") == "drogue/run-42/heartbeat/plant"
     assert k.telemetry("fc/estimate") == "drogue/run-42/telemetry/fc/estimate"
     assert k.telemetry_all == "drogue/run-42/telemetry/**" and k.everything == "drogue/run-42/**"
-    assert [k.of(s.value) for s in Stream if s is not Stream.HEARTBEAT] == [k.imu, k.attitude, k.dgps, k.fins, k.truth]
+    assert [k.of(s.value) for s in Stream if s is not Stream.HEARTBEAT] == [k.imu, k.attitude, k.dgps, k.fins, k.truth,
+                                                                                   k.step]
 
 
 @pytest.mark.parametrize("prefix, match", [

@@ -1,0 +1,70 @@
+"""Command-line options shared by ``plant``, ``controller`` and ``run``."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import sys
+from pathlib import Path
+
+from ..config import Config, load_config, resolve_scenario_path
+
+DEFAULT_SCENARIO = "combined"
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+
+
+def add_scenario_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO,
+                   help="name under configs/scenarios/ (wake, bow_wave, turbulence, combined) or a TOML path")
+    p.add_argument("--mode", choices=("realtime", "lockstep"), help="time mode (default: the config's link.mode)")
+    p.add_argument("--duration", type=float, help="simulated time, s (default: the scenario's)")
+    p.add_argument("--seed", type=int, help="seed (default: the scenario's)")
+
+
+def add_link_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--link-profile", help="impairment profile: a name under configs/links/ or a TOML path")
+    p.add_argument("--latency-ms", type=float, help="fixed one-way latency, both directions, ms")
+    p.add_argument("--jitter-ms", type=float, help="jitter (standard deviation), both directions, ms")
+    p.add_argument("--loss", type=float, help="Bernoulli loss probability, both directions, 0..1")
+
+
+def add_process_args(p: argparse.ArgumentParser, *, listen_default: bool) -> None:
+    p.add_argument("--prefix", default=None, help="Zenoh key prefix of the run (default: <link.key_root>/bench)")
+    p.add_argument("--zenoh-listen", action="append", default=None, metavar="ENDPOINT",
+                   help=f"listen here (repeatable){' (default ' + DEFAULT_ENDPOINT + ')' if listen_default else ''}")
+    p.add_argument("--zenoh-connect", action="append", default=None, metavar="ENDPOINT",
+                   help=f"connect here (repeatable){'' if listen_default else ' (default ' + DEFAULT_ENDPOINT + ')'}")
+    p.add_argument("--report", type=Path, help="also write the JSON report to this file")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def scenario_config(args) -> Config:
+    cfg = load_config(resolve_scenario_path(args.scenario))
+    if args.duration is not None:
+        if not args.duration > 0:
+            raise ValueError(f"--duration must be positive, got {args.duration}")
+        cfg = dataclasses.replace(cfg, scenario=dataclasses.replace(cfg.scenario, duration_s=args.duration))
+    if args.mode is not None:
+        cfg = dataclasses.replace(cfg, link=dataclasses.replace(cfg.link, mode=args.mode))
+    return cfg
+
+
+def write_report(path: Path | None, report: dict) -> None:
+    if path is None:
+        return
+    from ..output import _clean
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(_clean(report)))
+    os.replace(tmp, path)  # whoever reads it never sees half a report
+
+
+def progress_printer(quiet: bool, label: str):
+    def progress(msg: str) -> None:
+        if not quiet:
+            sys.stderr.write(f"{label}: {msg}\n")
+            sys.stderr.flush()
+    return progress

@@ -1,0 +1,79 @@
+"""``drogue-hil plant``: the plant process of a two-process run (see ``drogue-hil run``).
+
+Start it in one terminal and ``drogue-hil controller`` in another (same scenario, same prefix,
+same ``DROGUE_HIL_SIGNING_KEY``): the plant listens (default tcp/127.0.0.1:7447), the controller
+connects; the run starts when they have met.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+from ._process_args import (DEFAULT_ENDPOINT, add_link_args, add_process_args, add_scenario_args,
+                            progress_printer, scenario_config, write_report)
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("plant", help="the plant process (physics, sensors) of a two-process run",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_scenario_args(p)
+    add_link_args(p)
+    add_process_args(p, listen_default=True)
+    p.add_argument("--wait-recorder", action="store_true", help="do not start before the recorder has subscribed")
+    p.add_argument("--no-control", action="store_true", help=argparse.SUPPRESS)  # the controller's business
+    p.set_defaults(func=run, human=human)
+
+
+def run(args) -> dict:
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    from link.impairments import NONE
+    from link.keys import Keys
+    from link.transport import session
+    from plant.process import PlantLinkOptions, PlantProcess
+
+    from ..linkconfig import run_profiles, signing_key
+    from ..plant_side import PlantSide
+    from ..simulation import load_controller, setup_run
+
+    cfg = scenario_config(args)
+    key = signing_key(cfg)
+    up, down = run_profiles(cfg, args.link_profile, args.latency_ms, args.jitter_ms, args.loss)
+    keys = Keys(args.prefix or f"{cfg.link.key_root}/bench")
+    progress = progress_printer(args.json, "plant")
+    progress(f"setting up {cfg.meta.name} ({cfg.link.mode})")
+    gains, _ = load_controller(cfg)
+    s = setup_run(cfg, seed=args.seed, u_trim_rad=gains.u_trim_rad)
+    lockstep = cfg.link.mode == "lockstep"
+    side = PlantSide(cfg, s, up=up if lockstep else NONE, down=down if lockstep else NONE, telemetry=True)
+    listen = args.zenoh_listen or [DEFAULT_ENDPOINT]
+    opt = PlantLinkOptions(mode=cfg.link.mode, up=up, down=down, peer_timeout_s=cfg.link.peer_timeout_s,
+                           meet_timeout_s=cfg.link.meet_timeout_s, wait_for_recorder=args.wait_recorder,
+                           spin_us=cfg.link.realtime_spin_us, seed=s.seed,
+                           run_info={"scenario": cfg.meta.name, "seed": s.seed, "source": cfg.source,
+                                     "duration_s": side.end_ns * 1e-9, "segments": s.model.n})
+    with session("peer", listen=listen, connect=args.zenoh_connect or []) as z:
+        proc = PlantProcess(side, z, keys, key, opt)
+        progress(f"listening on {', '.join(listen)}, prefix {keys.prefix}: waiting for the controller")
+        try:
+            t0 = time.perf_counter()
+            report = proc.run()
+        finally:
+            proc.close()
+        progress(f"done in {time.perf_counter() - t0:.1f} s")
+    report.update(scenario=cfg.meta.name, seed=s.seed, process="plant")
+    write_report(args.report, report)
+    return report
+
+
+def human(r: dict) -> str:
+    pk = r["peak_deviation_m"]
+    lines = [f"plant: {r['scenario']} (seed {r['seed']}, {r['mode']}) {r['duration_s']:.2f} s in {r['wall_s']:.1f} s",
+             f"  peak deviation y {pk['y']:.3f} m  z {pk['z']:.3f} m  radial {pk['radial']:.3f} m",
+             f"  commands {r['commands']}, rejected {r['rejected_commands']}, "
+             f"fail-safe events {r['plant_failsafe_events']}, scheduling: {r['scheduling']}",
+             f"  digest {r['trajectory_digest']}"]
+    if r.get("controller_lost_at_s") is not None:
+        lines.append(f"  controller lost at t = {r['controller_lost_at_s']:.2f} s")
+    return "\n".join(lines)

@@ -1,0 +1,254 @@
+"""The plant side of a run: plant, fin servos, sensor suite and the plant's command watchdog.
+
+One component for every time mode. ``advance_to`` moves the plant to an instant and returns the
+sensor samples the link delivers by then; ``push_command`` hands it a fin command as it enters the
+link. The in-process batch run and the lockstep plant process drive it in sim time, with the
+link impairments of both directions applied here in sim time (seeded, so runs repeat exactly);
+the realtime plant process drives it from the monotonic clock with identity channels here and the
+impairments applied on the wire in wall time instead.
+
+Inputs: fin commands (:class:`link.samples.FinCommand`). Outputs: sensor samples, the recorded
+series, telemetry records, events. State: the plant, the servos, the sensors, the two channels.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from link import records
+from link.impairments import NONE, ImpairedChannel, LinkProfile
+from link.samples import FinCommand, Sample, TruthSample
+from plant.actuators import make_actuators
+from plant.environment import hold_steady_fields, receiver_position
+from plant.fins.servo import ServoParams
+from plant.plant import Plant
+from plant.sensors import SensorParams, SensorSuite, SensorTruth
+
+from .config import Config
+from .metrics import deviation_metrics, trajectory_digest
+from .simulation import RunSetup
+
+
+@dataclass
+class Event:
+    """Something worth a line in the run's log. ``t_ns`` sim time; ``level`` info|warning|error."""
+
+    t_ns: int
+    level: str
+    text: str
+
+
+@dataclass
+class CommandStats:
+    """What became of the fin commands that reached the plant."""
+
+    received: int = 0
+    applied: int = 0
+    stale: int = 0  #: older than one already applied (reordered or duplicated): dropped
+    lost: int = 0  #: dropped by the injected impairment (sim-time channel)
+
+
+@dataclass
+class Series:
+    t_s: list = field(default_factory=list)
+    p_D_T: list = field(default_factory=list)
+    fin_rad: list = field(default_factory=list)
+    cmd_rad: list = field(default_factory=list)
+
+
+class PlantSide:
+    """The plant of one run, advanced to instants and fed with fin commands.
+
+    Parameters
+    ----------
+    cfg : Config
+    setup : RunSetup
+        Reference equilibrium and environment (:func:`drogue_hil.simulation.setup_run`).
+    up, down : LinkProfile
+        Impairments applied here in sim time: ``up`` to the sensor samples (plant -> controller),
+        ``down`` to the fin commands (controller -> plant).
+    telemetry : bool
+        Build a plant telemetry record (:data:`link.records.PLANT_FIELDS`) every record period.
+    """
+
+    def __init__(self, cfg: Config, setup: RunSetup, *, up: LinkProfile = NONE, down: LinkProfile = NONE,
+                 telemetry: bool = False):
+        s = self.setup = setup
+        self.cfg = cfg
+        sp = ServoParams(tau_s=cfg.fins.servo_tau_s, rate_max_deg_s=cfg.fins.servo_rate_max_deg_s,
+                         encoder_bits=cfg.fins.encoder_bits)
+        self.u_trim_rad = np.asarray(s.u_trim, dtype=float).copy()
+        self.act = make_actuators(s.table, s.u_trim, sp.tau_s, sp.rate_max_rad_s, sp.quant_rad)
+        env = hold_steady_fields(s.env) if cfg.integration.steady_fields == "held_per_step" else s.env
+        self.plant = Plant(s.model, env, s.reference.state(), cfg.integration.dt_ns, actuators=self.act)
+        self.sensor_params = SensorParams.ideal(cfg.sensors) if cfg.scenario.ideal_sensors else cfg.sensors
+        sensor_seed = int(np.random.SeedSequence(s.seed).spawn(1)[0].generate_state(1)[0])
+        self.sensors = SensorSuite(self.sensor_params, sensor_seed, step_ns=cfg.integration.dt_ns)
+        self.dt_ns = cfg.integration.dt_ns
+        self.record_ns = int(round(1e9 / cfg.scenario.record_rate_hz))
+        self.tick_ns = int(round(1e9 / cfg.design.controller_rate_hz))
+        sp_ = self.sensor_params
+        self.chunk_ns = math.gcd(self.record_ns, self.tick_ns,
+                                 *(p.period_ns for p in (sp_.imu, sp_.ahrs, sp_.dgps)))
+        if self.chunk_ns % self.dt_ns or self.tick_ns % self.dt_ns:
+            raise ValueError(f"{cfg.source}: record, controller and sensor periods must be multiples of "
+                             f"integration.dt_ns = {self.dt_ns}")
+        self.end_ns = int(round(s.duration_s * 1e9 / self.tick_ns)) * self.tick_ns
+        # per-direction seeds spawned from the run seed: changing one direction's profile never
+        # changes the other's draws
+        self.up = ImpairedChannel(up, (s.seed, 1))
+        self.down = ImpairedChannel(down, (s.seed, 2))
+        self.command_timeout_ns = int(round(cfg.link.plant_command_timeout_s * 1e9))
+        self.failsafe_policy = cfg.link.plant_failsafe
+        self.failsafe = False
+        self.failsafe_events = 0
+        self.commands = CommandStats()
+        self.events: list[Event] = []
+        self.telemetry = telemetry
+        self.records: list[bytes] = []
+        self.truths: list[TruthSample] = []
+        self.max_drift = 0.0
+        self._last_cmd_t_ns = -1
+        self._last_valid_ns = 0
+        self._failsafe_ns = 0
+        self.series = Series()
+        self._record()
+
+    # inputs ------------------------------------------------------------------------------------
+    @property
+    def t_ns(self) -> int:
+        return self.plant.t_ns
+
+    def push_command(self, cmd: FinCommand, t_ns: int | None = None) -> None:
+        """A fin command entering the link at sim time ``t_ns`` (default: the command's own stamp)."""
+        self.down.push(cmd.t_ns if t_ns is None else t_ns, cmd)
+
+    def apply_command(self, cmd: FinCommand) -> bool:
+        """Apply a delivered command now if it is newer than the last applied one; True if applied."""
+        self.commands.received += 1
+        # equal stamps are fine (realtime commands carry the time of the data they used); older
+        # ones were overtaken on the link
+        if cmd.t_ns < self._last_cmd_t_ns:
+            self.commands.stale += 1
+            return False
+        self._last_cmd_t_ns = cmd.t_ns
+        self._last_valid_ns = self.plant.t_ns
+        if self.failsafe:
+            self.failsafe = False
+            self.events.append(Event(self.plant.t_ns, "info", "plant: fin commands back, fail-safe cleared"))
+        self.plant.command_fins((cmd.delta_fwd_rad, cmd.delta_aft_rad))
+        self.commands.applied += 1
+        return True
+
+    # stepping ----------------------------------------------------------------------------------
+    def advance_to(self, t_end_ns: int) -> list[Sample]:
+        """Integrate to ``t_end_ns`` (ns); return the sensor samples delivered by then, in order."""
+        plant, dt = self.plant, self.dt_ns
+        if t_end_ns % dt:
+            raise ValueError(f"advance_to({t_end_ns}): not a multiple of the step {dt} ns")
+        while plant.t_ns < t_end_ns:
+            for cmd in self.down.pop_due(plant.t_ns):
+                self.apply_command(cmd)
+            self._watchdog()
+            t = plant.t_ns
+            nxt = min((t // self.chunk_ns + 1) * self.chunk_ns, t_end_ns)
+            due = self.down.next_due_ns()
+            if due is not None and t < due < nxt:
+                nxt = -(-due // dt) * dt  # deliveries take effect from the first step at or after them
+            plant.advance((nxt - t) // dt)
+            now = plant.t_ns
+            if now >= self.sensors.next_due_ns:
+                tr = plant.truth()
+                for sample in self.sensors.step(now, SensorTruth(tr.p_D_T, tr.a_D_T, tr.q_TB, tr.w_B,
+                                                                 self.setup.model.g)):
+                    self.up.push(now, sample)
+            if now % self.record_ns == 0:
+                self._record()
+            if now % 1_000_000_000 == 0:
+                self.max_drift = max(self.max_drift, plant.link_length_error())
+        for cmd in self.down.pop_due(plant.t_ns):
+            self.apply_command(cmd)
+        return self.up.pop_due(plant.t_ns)
+
+    def _watchdog(self) -> None:
+        now = self.plant.t_ns
+        if self.failsafe or now - self._last_valid_ns <= self.command_timeout_ns:
+            return
+        self.failsafe = True
+        self.failsafe_events += 1
+        self._failsafe_ns = now
+        if self.failsafe_policy == "trim":
+            self.plant.command_fins(self.u_trim_rad)
+        self.events.append(Event(now, "warning", f"plant: no valid fin command for "
+                                 f"{(now - self._last_valid_ns) * 1e-6:.0f} ms: servo fail-safe "
+                                 f"({self.failsafe_policy})"))
+
+    def _record(self) -> None:
+        plant, n = self.plant, self.setup.model.n
+        p = plant.y[3 * (n - 1): 3 * n].copy()
+        se = self.series
+        se.t_s.append(plant.t_ns * 1e-9)
+        se.p_D_T.append(p)
+        se.fin_rad.append(self.act.angle_rad.copy())
+        se.cmd_rad.append(self.act.cmd_rad.copy())
+        if self.telemetry:
+            self._telemetry_record(p)
+
+    def _telemetry_record(self, p: np.ndarray) -> None:
+        tr = self.plant.truth()
+        q = tr.q_TB / np.linalg.norm(tr.q_TB)
+        ref = self.setup.p_ref_T
+        self.truths.append(TruthSample(tr.t_ns, q, tr.w_B, p, tr.v_D_T, self._specific_force(tr),
+                                       float(np.linalg.norm(tr.v_D_T - tr.w_air_D_T))))
+        env, n = self.plant.env, self.setup.model.n
+        p_rx = np.full(3, np.nan)
+        if env.on[1]:
+            receiver_position(env.receiver, tr.t_ns * 1e-9, p_rx)
+        w_steady = env.held[n] if env.on[3] else np.full(3, np.nan)
+        w_gust = tr.w_air_D_T - env.w_inf_T - w_steady if env.on[3] else np.full(3, np.nan)
+        self.records.append(records.encode("plant", tr.t_ns, {
+            "nodes_T": tr.nodes_T, "p_TD_T": p, "v_TD_T": tr.v_D_T, "q_TD": q, "omega_D": tr.w_B,
+            "alpha_beta_rad": tr.alpha_beta_rad, "deviation_T": p - ref,
+            "fin_cmd_rad": self.act.cmd_rad, "fin_rad": tr.fin_rad, "F_aero_T": tr.F_aero_T,
+            "M_aero_D": tr.M_aero_B, "tension_N": tr.tension_n, "w_air_T": tr.w_air_D_T,
+            "w_steady_T": w_steady, "w_gust_T": w_gust,
+            "p_receiver_T": p_rx, "failsafe": float(self.failsafe),
+        }))
+
+    def _specific_force(self, tr) -> np.ndarray:
+        from plant.sensors.suite import specific_force
+        return specific_force(tr.q_TB / np.linalg.norm(tr.q_TB), tr.a_D_T, self.setup.model.g)
+
+    def take_outputs(self) -> tuple[list[bytes], list[TruthSample], list[Event]]:
+        """Telemetry records, truth samples and events produced since the last call."""
+        out = (self.records, self.truths, self.events)
+        self.records, self.truths, self.events = [], [], []
+        return out
+
+    # results -----------------------------------------------------------------------------------
+    def summary(self) -> dict:
+        """Run metrics of DESIGN.md from the recorded drogue positions (plus the plant's counters)."""
+        cfg, s = self.cfg, self.setup
+        self.max_drift = max(self.max_drift, self.plant.link_length_error())
+        t, p = np.asarray(self.series.t_s), np.asarray(self.series.p_D_T)
+        m = deviation_metrics(t, p, s.p_ref_T, cfg.scenario.settling_s, cfg.scenario.capture_radius_m)
+        self.commands.lost = self.down.stats.lost
+        return {
+            **m,
+            "duration_s": self.plant.t_ns * 1e-9,
+            "trajectory_digest": trajectory_digest(p),
+            "out_of_mesh_lookups": self.plant.out_of_mesh_lookups,
+            "reference_position_m": s.p_ref_T,
+            "plant_failsafe_events": self.failsafe_events,
+            "commands": vars(self.commands).copy(),
+            "max_link_length_error": self.max_drift,
+            "segments": s.model.n,
+        }
+
+    def series_arrays(self) -> dict:
+        se = self.series
+        return {"t_s": np.asarray(se.t_s), "p_D_T": np.asarray(se.p_D_T), "fin_rad": np.asarray(se.fin_rad),
+                "cmd_rad": np.asarray(se.cmd_rad)}

@@ -1,0 +1,290 @@
+"""The flight-controller process (``drogue-hil controller``): the controller side on the wire.
+
+Embedded-style: a fixed loop that reads the newest sensor frames, runs the law and sends one
+signed fin command per tick. It knows the plant only through these messages and its gains file.
+
+* ``lockstep``: tick when the plant's step marker has arrived together with every sensor frame
+  the marker counts; the command carries the step's instant.
+* ``realtime``: a 100 Hz loop paced on the monotonic clock, ``phase`` after the sensor instants so
+  that the newest IMU sample is in; the command carries the time of the newest IMU sample it used,
+  so the plant can measure the whole sensor -> command -> applied round trip.
+
+The controller stops cleanly when the plant powers off (heartbeat POWEROFF, or the final step
+marker) or goes silent for ``peer_timeout_s``; it never outlives its plant.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from link import records
+from link.clock import Pacer, realtime_scheduling
+from link.impairments import NONE, LinkProfile
+from link.keys import Keys
+from link.messages import Decoder, Encoder, Stream
+from link.samples import CONTROLLER, AttitudeSample, Heartbeat, ImuSample, State
+from link.signing import SigningKey
+from link.transport import ImpairedPublisher, Publisher, Subscriber
+
+from .runner import ControllerSide
+
+_SENSOR_STREAMS = (Stream.IMU, Stream.ATTITUDE, Stream.DGPS)
+
+
+@dataclass
+class ControllerLinkOptions:
+    """mode : "realtime" or "lockstep". down : wall-time impairment of the commands (realtime).
+    tick_ns : control period. phase_ns : realtime tick offset after the sensor instants.
+    epoch_ns : monotonic time of bench time 0 (realtime; None = the plant's first sample sets it).
+    """
+
+    mode: str = "lockstep"
+    down: LinkProfile = NONE
+    tick_ns: int = 10_000_000
+    phase_ns: int = 600_000
+    peer_timeout_s: float = 3.0
+    meet_timeout_s: float = 60.0
+    epoch_ns: int | None = None
+    spin_us: float = 300.0
+    seed: int = 0
+    realtime_priority: int = 49
+
+
+class ControllerProcess:
+    def __init__(self, side: ControllerSide, session, keys: Keys, signing_key: SigningKey,
+                 options: ControllerLinkOptions):
+        self.side = side
+        self.opt = options
+        self.enc = Encoder(CONTROLLER, key=signing_key)
+        realtime = options.mode == "realtime"
+        self.pub_cmd = ImpairedPublisher(Publisher(session, keys.fins), options.down if realtime else NONE,
+                                         (options.seed, 21))
+        self.pub_hb = Publisher(session, keys.heartbeat(CONTROLLER.name))
+        self.pub_rec = Publisher(session, keys.telemetry("controller"))
+        self.pub_events = Publisher(session, keys.telemetry("events"), block=True)
+        self.pub_link = Publisher(session, keys.telemetry("link/controller"))
+        self.sub_sensors = Subscriber(session, keys.sensors_all, fifo=100_000)
+        self.sub_step = Subscriber(session, keys.step, fifo=100_000)
+        self.sub_hb = Subscriber(session, keys.heartbeat("plant"), fifo=1000)
+        self.sub_info = Subscriber(session, keys.telemetry("run_info"), ring=1)
+        self.keys = keys
+        self.decoders = {keys.of(s.value): Decoder(s) for s in _SENSOR_STREAMS}
+        self.dec_step = Decoder(Stream.STEP)
+        self.dec_hb = Decoder(Stream.HEARTBEAT)
+        self.frames_received = 0
+        self.sensor_latency_ns: list[int] = []
+        self.sensor_to_command_ns: list[int] = []
+        self.compute_ns: list[int] = []
+        self.commands_sent = 0
+        self.plant_lost = False
+        self.plant_done = False
+        self.sched = "not requested (lockstep)"
+        self.loop_stats = None
+        self.stop_reason = None
+        self._stop = threading.Event()
+        self._epoch = options.epoch_ns
+        self._last_tick_wall: int | None = None
+        self._next_hb_ns = 0
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            try:
+                signal.signal(sig, self._on_signal)
+            except ValueError:
+                pass
+
+    def _on_signal(self, signum, _frame):
+        self.stop_reason = signal.Signals(signum).name
+        self._stop.set()
+
+    def event(self, t_ns: int, level: str, text: str) -> None:
+        self.pub_events.put(records.encode_event(max(t_ns, 0), "controller", text, level))
+
+    def heartbeat(self, t_ns: int, state: State) -> None:
+        self.pub_hb.put(self.enc.encode(Heartbeat(max(t_ns, 0), CONTROLLER.name, state)))
+
+    # input -------------------------------------------------------------------------------------
+    def _ingest(self, r) -> None:
+        self.frames_received += 1
+        dec = self.decoders.get(r.key)
+        sample = dec.decode(r.payload) if dec is not None else None
+        if sample is None:
+            return
+        if self._epoch is None:  # standalone realtime controller: first sample fixes the epoch
+            self._epoch = r.receive_ns - sample.t_ns
+        if isinstance(sample, (ImuSample, AttitudeSample)) and self.opt.mode == "realtime":
+            self.sensor_latency_ns.append(r.receive_ns - self._epoch - sample.t_ns)
+        self.side.offer(sample)
+
+    def _plant_epoch(self) -> int | None:
+        """The plant's bench-time epoch (monotonic ns) from its run_info record, if it comes."""
+        r = self.sub_info.recv(timeout_s=min(self.opt.peer_timeout_s, 2.0))
+        if r is None:
+            return None
+        try:
+            epoch = records.decode(r.payload).meta.get("epoch_monotonic_ns")
+        except records.RecordError:
+            return None
+        return int(epoch) if isinstance(epoch, int) else None
+
+    def _plant_heartbeats(self) -> None:
+        for r in self.sub_hb.drain():
+            hb = self.dec_hb.decode(r.payload)
+            if hb is not None:
+                self._last_plant_ns = r.receive_ns
+                if hb.state is State.POWEROFF:
+                    self.plant_done = True
+
+    # output ------------------------------------------------------------------------------------
+    def _send(self, now_ns: int, stamp_ns: int | None, lateness_ns: int = 0) -> None:
+        c0 = time.perf_counter_ns()
+        cmd = self.side.tick(now_ns)
+        if stamp_ns is not None and stamp_ns != cmd.t_ns:
+            cmd = type(cmd)(stamp_ns, cmd.delta_fwd_rad, cmd.delta_aft_rad, cmd.mode, cmd.lockstep)
+        compute = time.perf_counter_ns() - c0
+        self.pub_cmd.put(self.enc.encode(cmd))
+        self.commands_sent += 1
+        self.compute_ns.append(compute)
+        wall = time.monotonic_ns()
+        period = None if self._last_tick_wall is None else wall - self._last_tick_wall
+        self._last_tick_wall = wall
+        if self.opt.mode == "realtime" and stamp_ns is not None and self._epoch is not None:
+            self.sensor_to_command_ns.append(wall - self._epoch - stamp_ns)
+        last = self.side.last
+        groups = self.side.groups
+        fields = {
+            "u_cmd_rad": [cmd.delta_fwd_rad, cmd.delta_aft_rad], "mode": float(last.mode) if last else 0.0,
+            "tick_lateness_ms": lateness_ns * 1e-6, "period_ms": float("nan") if period is None else period * 1e-6,
+            "compute_us": compute * 1e-3,
+        }
+        if last is not None:
+            fields["x_hat"] = last.x_hat
+            fields["groups_used"] = [float(g in last.used) for g in groups] if groups else []
+        self.pub_rec.put(records.encode("controller", now_ns, fields))
+        if now_ns >= self._next_hb_ns:
+            self.heartbeat(now_ns, State.CRITICAL if last is not None and last.mode == 2 else State.ACTIVE)
+            self._next_hb_ns += 1_000_000_000
+
+    # meeting -----------------------------------------------------------------------------------
+    def meet(self) -> None:
+        deadline = time.monotonic() + self.opt.meet_timeout_s
+        while True:
+            self.heartbeat(0, State.BOOT)
+            self._plant_heartbeats()
+            if getattr(self, "_last_plant_ns", None) is not None and self.pub_cmd.publisher.matching:
+                return
+            if self._stop.is_set():
+                raise RuntimeError(f"controller: stopped by {self.stop_reason} while waiting for the plant")
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"controller: no plant after {self.opt.meet_timeout_s:g} s")
+            time.sleep(0.05)
+
+    # loops -------------------------------------------------------------------------------------
+    def run(self) -> dict:
+        t0 = time.perf_counter()
+        self._last_plant_ns = None
+        self.meet()
+        if self.opt.mode == "lockstep":
+            self._lockstep()
+        else:
+            self._realtime()
+        self.heartbeat(0, State.POWEROFF)
+        self.pub_cmd.stop()
+        return self.report(time.perf_counter() - t0)
+
+    def _lost(self, t_ns: int, what: str) -> None:
+        self.plant_lost = True
+        self.event(t_ns, "error", f"controller: {what} for {self.opt.peer_timeout_s:g} s: plant lost, stopping")
+
+    def _lockstep(self) -> None:
+        wait = self.opt.peer_timeout_s
+        t_k = 0
+        while not self._stop.is_set():
+            r = self.sub_step.recv(timeout_s=wait)
+            if r is None:
+                self._lost(t_k, "no step marker")
+                return
+            m = self.dec_step.decode(r.payload)
+            if m is None:
+                continue
+            t_k = m.t_ns
+            deadline = time.monotonic() + wait
+            while self.frames_received < m.frames_sent:
+                s = self.sub_sensors.recv(timeout_s=max(deadline - time.monotonic(), 0.0))
+                if s is None:
+                    self._lost(t_k, f"{m.frames_sent - self.frames_received} sensor frame(s) missing")
+                    return
+                self._ingest(s)
+            if m.final:
+                self.plant_done = True
+                return
+            self._send(t_k, None)
+
+    def _realtime(self) -> None:
+        self.sched = realtime_scheduling(self.opt.realtime_priority)
+        if self._epoch is None:
+            self._epoch = self._plant_epoch()
+        if self._epoch is None:  # no epoch announced: the first sample fixes the plant's clock
+            r = self.sub_sensors.recv(timeout_s=self.opt.peer_timeout_s)
+            if r is None:
+                self._lost(0, "no sensor data")
+                return
+            self._ingest(r)
+        pacer = Pacer(self.opt.tick_ns, self._epoch, spin_ns=int(self.opt.spin_us * 1e3),
+                      phase_ns=self.opt.phase_ns, miss_ns=self.opt.tick_ns // 10)
+        self.loop_stats = pacer.stats
+        peer_ns = int(self.opt.peer_timeout_s * 1e9)
+        self._last_plant_ns = time.monotonic_ns()
+        last_data_ns = time.monotonic_ns()
+        while not self._stop.is_set():
+            now = pacer.wait()
+            lateness = pacer.stats.lateness_ns[-1]
+            batch = self.sub_sensors.drain()
+            for r in batch:
+                self._ingest(r)
+            if batch:
+                last_data_ns = time.monotonic_ns()
+            self._plant_heartbeats()
+            if self.plant_done:
+                return
+            if time.monotonic_ns() - max(last_data_ns, self._last_plant_ns) > peer_ns:
+                self._lost(now, "no sensor data and no heartbeat")
+                return
+            imu = self.side.latch.latest.get("imu")
+            self._send(now, imu[0] if imu is not None else now, lateness)
+
+    # report --------------------------------------------------------------------------------------
+    def report(self, wall_s: float) -> dict:
+        def pct(ns):
+            if not ns:
+                return {"p50": None, "p99": None, "max": None}
+            a = np.asarray(ns, dtype=float) / 1e6
+            p50, p99 = np.percentile(a, [50, 99])
+            return {"p50": float(p50), "p99": float(p99), "max": float(a.max())}
+
+        dec = {k.rsplit("/", 1)[-1]: d.stats for k, d in self.decoders.items()}
+        return {
+            "mode": self.opt.mode,
+            "wall_s": wall_s,
+            "scheduling": self.sched,
+            "loop": self.loop_stats.as_dict() if self.loop_stats is not None else None,
+            "commands_sent": self.commands_sent,
+            "down_injected": self.pub_cmd.stats.as_dict(),
+            "frames_received": self.frames_received,
+            "accepted": {k: s.accepted for k, s in dec.items()},
+            "rejected_frames": sum(s.malformed + s.rejected_security for s in dec.values()),
+            "lost_frames": {k: s.lost for k, s in dec.items()},
+            "sensor_latency_ms": pct(self.sensor_latency_ns),
+            "sensor_to_command_ms": pct(self.sensor_to_command_ns),
+            "controller_tick_us": float(np.mean(self.compute_ns) / 1e3) if self.compute_ns else None,
+            "controller_modes": dict(sorted(self.side.mode_ticks.items())),
+            "failsafe_events": self.side.failsafe_entries,
+            "plant_lost": self.plant_lost,
+            "plant_done": self.plant_done,
+            "stopped_by": self.stop_reason,
+            "pid": os.getpid(),
+        }

@@ -1,0 +1,139 @@
+"""Clocks and pacing of the realtime processes.
+
+A realtime loop paces on the monotonic clock: it sleeps until ``spin_ns`` before the deadline, then
+spins on ``time.monotonic_ns()`` for the last stretch (the OS wakes a sleeper up to a few hundred
+microseconds late; spinning absorbs that). Each process measures its own loop: lateness of every
+wake-up against its deadline, the period between consecutive wake-ups, and deadline misses.
+
+``SCHED_FIFO`` removes the VM's occasional multi-millisecond stalls (physics notes); it is asked
+for, and when refused the loop runs anyway and says so in its report.
+
+Bench time: every process of a run counts nanoseconds from one epoch on ``CLOCK_MONOTONIC`` (the
+launcher passes it down; it is system-wide on one host), so stamps taken in one process mean the
+same instant in another.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from array import array
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def realtime_scheduling(priority: int = 50) -> str:
+    """Ask for SCHED_FIFO at ``priority`` for the calling thread; return what happened, in words.
+
+    The answer is ``"SCHED_FIFO <priority>"`` or ``"refused: <reason>"``; the caller reports it.
+    """
+    if not hasattr(os, "sched_setscheduler"):
+        return "refused: this platform has no sched_setscheduler"
+    try:
+        lo, hi = os.sched_get_priority_min(os.SCHED_FIFO), os.sched_get_priority_max(os.SCHED_FIFO)
+        prio = min(max(int(priority), lo), hi)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+        return f"SCHED_FIFO {prio}"
+    except (PermissionError, OSError) as e:
+        return f"refused: {e.strerror or e}"
+
+
+@dataclass
+class LoopStats:
+    """Timing of a paced loop: lateness and period per iteration (int ns), deadline misses.
+
+    A *miss* is a wake-up later than ``miss_ns`` after its deadline.
+    """
+
+    period_ns: int
+    miss_ns: int
+
+    def __post_init__(self):
+        self.lateness_ns = array("q")
+        self.actual_period_ns = array("q")
+        self.misses = 0
+        self.worst_miss_ns = 0
+
+    def add(self, lateness_ns: int, period_ns: int | None) -> None:
+        self.lateness_ns.append(lateness_ns)
+        if period_ns is not None:
+            self.actual_period_ns.append(period_ns)
+        if lateness_ns > self.miss_ns:
+            self.misses += 1
+            self.worst_miss_ns = max(self.worst_miss_ns, lateness_ns)
+
+    def as_dict(self) -> dict:
+        """``lateness_ms`` and ``period_jitter_ms`` (|period - nominal|) as {p50, p99, max}, misses."""
+        def pct(values) -> dict:
+            if not len(values):
+                return {"p50": None, "p99": None, "max": None}
+            a = np.frombuffer(values, dtype=np.int64) / 1e6
+            p50, p99 = np.percentile(a, [50, 99])
+            return {"p50": float(p50), "p99": float(p99), "max": float(a.max())}
+
+        jitter = array("q", (abs(p - self.period_ns) for p in self.actual_period_ns))
+        return {"iterations": len(self.lateness_ns), "period_ms": self.period_ns / 1e6,
+                "lateness_ms": pct(self.lateness_ns), "period_jitter_ms": pct(jitter),
+                "deadline_misses": self.misses, "miss_threshold_ms": self.miss_ns / 1e6,
+                "worst_miss_ms": self.worst_miss_ns / 1e6}
+
+
+class Pacer:
+    """Wake up at ``epoch_ns + phase_ns + k * period_ns`` (monotonic), k = 1, 2, ...
+
+    Parameters
+    ----------
+    period_ns : int
+    epoch_ns : int
+        Monotonic time of bench time 0, ns.
+    spin_ns : int
+        Sleep until this long before each deadline, then spin.
+    phase_ns : int
+        Offset of the deadlines from the period grid (the controller ticks just after the sensor
+        instants so it sees them).
+    miss_ns : int
+        Lateness counted as a deadline miss.
+
+    A loop that falls more than a period behind does not burst through the missed iterations:
+    :meth:`wait` returns the newest instant already past and the caller catches up at once.
+    """
+
+    def __init__(self, period_ns: int, epoch_ns: int, *, spin_ns: int = 300_000, phase_ns: int = 0,
+                 miss_ns: int | None = None):
+        if period_ns <= 0:
+            raise ValueError(f"period_ns must be > 0, got {period_ns}")
+        self.period_ns = int(period_ns)
+        self.epoch_ns = int(epoch_ns)
+        self.spin_ns = int(spin_ns)
+        self.phase_ns = int(phase_ns)
+        self.stats = LoopStats(self.period_ns, int(miss_ns if miss_ns is not None else period_ns))
+        self._k = max((time.monotonic_ns() - self.epoch_ns - self.phase_ns) // self.period_ns, -1)
+        self._last_wake: int | None = None
+
+    def bench_ns(self) -> int:
+        """Bench time now, ns (may be negative before the epoch)."""
+        return time.monotonic_ns() - self.epoch_ns
+
+    def wait(self) -> int:
+        """Sleep and spin until the next deadline; return the bench time to catch up to, ns.
+
+        Normally that is the deadline just reached. After a stall longer than a period it is the
+        newest grid instant already past: the caller catches up in one go (a plant integrates the
+        missed steps at once) instead of bursting through the missed iterations.
+        """
+        self._k += 1
+        deadline = self.epoch_ns + self.phase_ns + self._k * self.period_ns
+        now = time.monotonic_ns()
+        if now < deadline:
+            sleep_ns = deadline - self.spin_ns - now
+            if sleep_ns > 0:
+                time.sleep(sleep_ns * 1e-9)
+            while (now := time.monotonic_ns()) < deadline:
+                pass
+        lateness = now - deadline
+        self.stats.add(lateness, None if self._last_wake is None else now - self._last_wake)
+        self._last_wake = now
+        if lateness >= self.period_ns:
+            self._k += lateness // self.period_ns
+        return self.phase_ns + self._k * self.period_ns

@@ -1,0 +1,324 @@
+"""The plant process: the plant side of a run on the wire (``drogue-hil plant``).
+
+It owns the Zenoh listen endpoint of the run. Each mode is one loop around the same plant side
+(:class:`drogue_hil.plant_side.PlantSide`, built by the command and handed in):
+
+* ``lockstep``: advance to the next controller instant, publish the sensor frames the link
+  delivers by then and a step marker (TIMESYNC), then wait for the controller's command for that
+  instant. Impairments are applied inside the plant side in sim time, so the run is deterministic.
+* ``realtime``: a 1 kHz loop paced on the monotonic clock; commands are applied as they arrive,
+  sensor frames go out through wall-time impaired publishers.
+
+Fail-safe: the plant side's watchdog drives the fins to trim (or holds them) when no valid command
+has arrived for ``plant_command_timeout_s``. When the controller stops answering (lockstep: no
+command within ``peer_timeout_s``; realtime: no heartbeat), the plant flies on in fail-safe to the
+end of the scenario and reports it. Commands must be signed with the run's key; unsigned,
+wrong-key, replayed and malformed frames are counted and dropped.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+import time
+from dataclasses import dataclass, field
+
+from link import records
+from link.clock import Pacer, realtime_scheduling
+from link.impairments import NONE, LinkProfile
+from link.keys import Keys
+from link.messages import Decoder, Encoder, Stream, stream_of
+from link.samples import PLANT, FinCommand, Heartbeat, State, StepMarker
+from link.signing import SigningKey
+from link.transport import ImpairedPublisher, Publisher, Subscriber
+
+_SENSOR_STREAMS = (Stream.IMU, Stream.ATTITUDE, Stream.DGPS)
+_HEARTBEAT_NS = 1_000_000_000
+_LINK_STATS_NS = 1_000_000_000
+
+
+@dataclass
+class PlantLinkOptions:
+    """How the plant process talks to the others.
+
+    mode : "realtime" or "lockstep". up, down : wall-time impairments in realtime mode (in
+    lockstep they live in the plant side, in sim time). peer_timeout_s : silence of the controller
+    after which it counts as gone. meet_timeout_s : how long to wait for the controller (and the
+    recorder, if ``wait_for_recorder``) at start. epoch_ns : monotonic time of bench time 0
+    (realtime; None = when the loop starts). spin_us : pacing spin. seed : impairment seed.
+    """
+
+    mode: str = "lockstep"
+    up: LinkProfile = NONE
+    down: LinkProfile = NONE
+    peer_timeout_s: float = 3.0
+    meet_timeout_s: float = 60.0
+    wait_for_recorder: bool = False
+    epoch_ns: int | None = None
+    spin_us: float = 300.0
+    seed: int = 0
+    realtime_priority: int = 50
+    run_info: dict = field(default_factory=dict)
+
+
+class _Stop:
+    """SIGTERM/SIGINT ask the loop to finish early (the run still writes its report)."""
+
+    def __init__(self):
+        self.event = threading.Event()
+        self.reason = None
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            try:
+                signal.signal(sig, self._handler)
+            except ValueError:  # not the main thread (tests)
+                pass
+
+    def _handler(self, signum, _frame):
+        self.reason = signal.Signals(signum).name
+        self.event.set()
+
+
+class PlantProcess:
+    """The plant side wired to Zenoh: publishers, the command subscriber, the two loops."""
+
+    def __init__(self, side, session, keys: Keys, signing_key: SigningKey, options: PlantLinkOptions):
+        self.side = side
+        self.keys = keys
+        self.opt = options
+        self.enc = Encoder(PLANT)
+        realtime = options.mode == "realtime"
+        seeds = {Stream.IMU: 11, Stream.ATTITUDE: 12, Stream.DGPS: 13}
+        self.pubs = {}
+        for st in _SENSOR_STREAMS:
+            pub = Publisher(session, keys.of(st.value))
+            # one wall-time channel per stream, each seeded from the run seed and the stream
+            self.pubs[st] = ImpairedPublisher(pub, options.up if realtime else NONE, (options.seed, seeds[st]))
+        self.pub_truth = Publisher(session, keys.truth)
+        self.pub_step = Publisher(session, keys.step, block=True)
+        self.pub_hb = Publisher(session, keys.heartbeat(PLANT.name))
+        self.pub_rec = Publisher(session, keys.telemetry("plant"))
+        self.pub_events = Publisher(session, keys.telemetry("events"), block=True)
+        self.pub_info = Publisher(session, keys.telemetry("run_info"), block=True)
+        self.pub_link = Publisher(session, keys.telemetry("link/plant"))
+        self.sub_cmd = Subscriber(session, keys.fins, fifo=10_000)
+        self.sub_hb = Subscriber(session, keys.heartbeat("controller"), ring=4)
+        self.dec_cmd = Decoder(Stream.FINS, key=signing_key)
+        self.dec_hb = Decoder(Stream.HEARTBEAT)
+        self.frames_sent = 0
+        self.controller_alive = True
+        self.controller_lost_at_ns: int | None = None
+        self.command_latency_ns: list[int] = []
+        self.round_trip_ns: list[int] = []
+        self.events_sent = 0
+        self.stop = _Stop()
+        self.sched = "not requested (lockstep)"
+        self.loop_stats = None
+        self._next_hb = 0
+        self._next_link = _LINK_STATS_NS
+        self._last_controller_ns = time.monotonic_ns()
+
+    # helpers -----------------------------------------------------------------------------------
+    def event(self, t_ns: int, level: str, text: str) -> None:
+        self.pub_events.put(records.encode_event(t_ns, "plant", text, level))
+        self.events_sent += 1
+
+    def heartbeat(self, t_ns: int, state: State) -> None:
+        self.pub_hb.put(self.enc.encode(Heartbeat(t_ns, PLANT.name, state)))
+
+    def publish_samples(self, samples) -> None:
+        for smp in samples:
+            self.pubs[stream_of(smp)].put(self.enc.encode(smp))
+            self.frames_sent += 1
+
+    def publish_outputs(self) -> None:
+        recs, truths, events = self.side.take_outputs()
+        for t in truths:
+            self.pub_truth.put(self.enc.encode(t))
+        for r in recs:
+            self.pub_rec.put(r)
+        for e in events:
+            self.event(e.t_ns, e.level, e.text)
+
+    def _controller_heard(self) -> None:
+        for r in self.sub_hb.drain():
+            if self.dec_hb.decode(r.payload) is not None:
+                self._last_controller_ns = r.receive_ns
+
+    def _decode_command(self, payload: bytes) -> FinCommand | None:
+        before = self.dec_cmd.stats.rejected_security
+        cmd = self.dec_cmd.decode(payload)
+        if cmd is None and self.dec_cmd.stats.rejected_security > before:
+            self.event(self.side.t_ns, "warning", "plant: rejected a fin command that failed authentication")
+        return cmd
+
+    def _periodic(self, t_ns: int, state: State = State.ACTIVE) -> None:
+        if t_ns >= self._next_hb:
+            self.heartbeat(t_ns, State.CRITICAL if self.side.failsafe else state)
+            self._next_hb += _HEARTBEAT_NS
+        if t_ns >= self._next_link:
+            sent = [self.pubs[s].stats.sent for s in _SENSOR_STREAMS]
+            self.pub_link.put(records.encode("link", t_ns, {
+                "sent": sent, "received": [self.dec_cmd.stats.accepted],
+                "rejected": self.dec_cmd.stats.rejected_security + self.dec_cmd.stats.malformed,
+                "latency_ms": (self.command_latency_ns[-1] * 1e-6 if self.command_latency_ns else float("nan")),
+            }, component="plant", streams=[s.value for s in _SENSOR_STREAMS], received_streams=["fins"]))
+            self._next_link += _LINK_STATS_NS
+
+    # meeting -----------------------------------------------------------------------------------
+    def meet(self) -> None:
+        """Heartbeat in BOOT state until the controller (and the recorder, if asked) is there."""
+        deadline = time.monotonic() + self.opt.meet_timeout_s
+        have_ctrl = False
+        while True:
+            self.heartbeat(0, State.BOOT)
+            have_ctrl = have_ctrl or any(self.dec_hb.decode(r.payload) is not None for r in self.sub_hb.drain())
+            have_rec = not self.opt.wait_for_recorder or self.pub_rec.matching
+            if have_ctrl and have_rec and self.pubs[Stream.IMU].publisher.matching:
+                break
+            if self.stop.event.is_set():
+                raise RuntimeError(f"plant: stopped by {self.stop.reason} while waiting for the other processes")
+            if time.monotonic() > deadline:
+                missing = [n for n, ok in (("controller", have_ctrl), ("recorder", have_rec)) if not ok]
+                raise TimeoutError(f"plant: no {' and '.join(missing) or 'sensor subscriber'} after "
+                                   f"{self.opt.meet_timeout_s:g} s")
+            time.sleep(0.05)
+        self._last_controller_ns = time.monotonic_ns()
+        # bench time 0 of a realtime run, a little ahead so the first step is not born late; the
+        # controller reads it from run_info (CLOCK_MONOTONIC is system-wide on one host)
+        self.epoch_ns = self.opt.epoch_ns if self.opt.epoch_ns is not None else time.monotonic_ns() + 50_000_000
+        self.pub_info.put(records.encode("run_info", 0, {
+            "reference_position_m": self.side.setup.p_ref_T,
+            "settling_s": self.side.cfg.scenario.settling_s,
+            "capture_radius_m": self.side.cfg.scenario.capture_radius_m,
+        }, mode=self.opt.mode, epoch_monotonic_ns=self.epoch_ns, **self.opt.run_info))
+
+    # loops ---------------------------------------------------------------------------------------
+    def run(self) -> dict:
+        t0 = time.perf_counter()
+        self.meet()
+        loop_t0 = time.perf_counter()
+        if self.opt.mode == "lockstep":
+            self._lockstep()
+        else:
+            self._realtime()
+        loop_wall = time.perf_counter() - loop_t0
+        t_end = self.side.t_ns
+        self.publish_outputs()
+        self.heartbeat(t_end, State.POWEROFF)
+        for p in self.pubs.values():
+            p.stop()
+        return self.report(time.perf_counter() - t0, loop_wall)
+
+    def _lockstep(self) -> None:
+        side, wait_s = self.side, self.opt.peer_timeout_s
+        for t_k in range(side.tick_ns, side.end_ns + 1, side.tick_ns):
+            self.publish_samples(side.advance_to(t_k))
+            self.publish_outputs()
+            self._periodic(t_k)
+            final = t_k == side.end_ns or self.stop.event.is_set()
+            self.pub_step.put(self.enc.encode(StepMarker(t_k, self.frames_sent, final)))
+            if final:
+                if self.stop.event.is_set():
+                    self.event(t_k, "warning", f"plant: stopped early by {self.stop.reason}")
+                break
+            if self.controller_alive:
+                self._await_command(t_k, wait_s)
+
+    def _await_command(self, t_k: int, wait_s: float) -> None:
+        deadline = time.monotonic() + wait_s
+        while True:
+            r = self.sub_cmd.recv(timeout_s=max(deadline - time.monotonic(), 0.0))
+            if r is None:
+                self.controller_alive = False
+                self.controller_lost_at_ns = t_k
+                self.event(t_k, "error", f"plant: no command from the controller for {wait_s:g} s: "
+                           "controller lost, flying on in fail-safe")
+                return
+            cmd = self._decode_command(r.payload)
+            if cmd is None or cmd.t_ns < t_k:
+                continue
+            self.side.push_command(cmd, t_k)
+            return
+
+    def _realtime(self) -> None:
+        side = self.side
+        self.sched = realtime_scheduling(self.opt.realtime_priority)
+        epoch = self.epoch_ns
+        pacer = Pacer(side.dt_ns, epoch, spin_ns=int(self.opt.spin_us * 1e3), miss_ns=side.dt_ns)
+        self.loop_stats = pacer.stats
+        peer_ns = int(self.opt.peer_timeout_s * 1e9)
+        next_check = 0
+        while side.t_ns < side.end_ns and not self.stop.event.is_set():
+            target = min(pacer.wait(), side.end_ns)
+            if target <= side.t_ns:
+                continue
+            for r in self.sub_cmd.drain():
+                cmd = self._decode_command(r.payload)
+                if cmd is None:
+                    continue
+                now = r.receive_ns - epoch
+                self.command_latency_ns.append(now - cmd.t_ns)
+                if side.apply_command(cmd):
+                    self.round_trip_ns.append(time.monotonic_ns() - epoch - cmd.t_ns)
+            self.publish_samples(side.advance_to(target))
+            self.publish_outputs()
+            self._periodic(side.t_ns)
+            if side.t_ns >= next_check:
+                next_check += 100_000_000
+                self._controller_heard()
+                if self.controller_alive and time.monotonic_ns() - self._last_controller_ns > peer_ns:
+                    self.controller_alive = False
+                    self.controller_lost_at_ns = side.t_ns
+                    self.event(side.t_ns, "error", f"plant: no heartbeat from the controller for "
+                               f"{self.opt.peer_timeout_s:g} s: controller lost, flying on in fail-safe")
+        if self.stop.event.is_set():
+            self.event(side.t_ns, "warning", f"plant: stopped early by {self.stop.reason}")
+
+    # report --------------------------------------------------------------------------------------
+    def report(self, wall_s: float, loop_wall_s: float) -> dict:
+        import numpy as np
+
+        def pct(ns):
+            if not ns:
+                return {"p50": None, "p99": None, "max": None}
+            a = np.asarray(ns, dtype=float) / 1e6
+            p50, p99 = np.percentile(a, [50, 99])
+            return {"p50": float(p50), "p99": float(p99), "max": float(a.max())}
+
+        side = self.side
+        summary = side.summary()
+        up_sent = sum(p.stats.sent for p in self.pubs.values())
+        up_lost_wall = sum(p.stats.lost for p in self.pubs.values())
+        return {
+            **summary,
+            "mode": self.opt.mode,
+            "wall_s": wall_s,
+            "loop_wall_s": loop_wall_s,
+            "realtime_factor": summary["duration_s"] / loop_wall_s if loop_wall_s > 0 else None,
+            "scheduling": self.sched,
+            "loop": self.loop_stats.as_dict() if self.loop_stats is not None else None,
+            "deadline_misses": self.loop_stats.misses if self.loop_stats is not None else 0,
+            "controller_lost_at_s": None if self.controller_lost_at_ns is None else self.controller_lost_at_ns * 1e-9,
+            "stopped_by": self.stop.reason,
+            "sensor_frames": {"offered": side.up.stats.sent + (up_sent if self.opt.mode == "realtime" else 0),
+                              "lost_injected": side.up.stats.lost + up_lost_wall,
+                              "published": self.frames_sent},
+            "up_injected": side.up.stats.as_dict() if self.opt.mode == "lockstep"
+            else {k: sum(p.stats.as_dict()[k] for p in self.pubs.values()) for k in ("sent", "lost", "duplicated", "reordered")},
+            "down_injected": side.down.stats.as_dict(),
+            "command_latency_ms": pct(self.command_latency_ns),
+            "round_trip_ms": pct(self.round_trip_ns),
+            "decoder": self.dec_cmd.stats.as_dict(),
+            "rejected_commands": self.dec_cmd.stats.rejected_security,
+            "malformed_commands": self.dec_cmd.stats.malformed,
+            "events_sent": self.events_sent,
+            "pid": os.getpid(),
+        }
+
+    def close(self) -> None:
+        for p in self.pubs.values():
+            try:
+                p.stop()
+            except Exception:
+                pass

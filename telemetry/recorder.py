@@ -1,0 +1,532 @@
+"""The telemetry recorder: every message of a run into one Rerun recording and one MAVLink ``.tlog``.
+
+:class:`Recorder` knows nothing of Zenoh. A transport callback hands it raw payloads with
+:meth:`Recorder.on_payload` (an append under a lock, safe from any thread); :meth:`Recorder.flush`
+decodes what is buffered and logs it column-wise with ``send_columns`` (one Rerun chunk per entity
+per flush, never one ``rr.log`` per sample), writes the MAVLink frames to the ``.tlog`` and pushes
+both files to the OS, so a crash loses at most what arrived since the last flush.
+:func:`main` is the recorder process (``drogue-hil record``). Entity paths: :mod:`telemetry.scene`.
+
+What is decoded how:
+
+* MAVLink keys (``sensors/*``, ``truth/state``, ``cmd/fins``, ``heartbeat/<c>``, ``sync/step``):
+  :class:`link.messages.Decoder`, one per key; the fin commands are checked against the run's
+  signing key. Nothing is dropped as stale: the recorder logs what arrived, duplicates included
+  (counted in the decoder's statistics). Rejected frames are counted per reason and reported as
+  one warning per key and flush in ``events``.
+* ``telemetry/*``: :func:`link.records.decode`; a record's *kind* decides where it goes.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # a recorder never needs BLAS threads on a shared machine
+
+import argparse
+import dataclasses
+import json
+import signal
+import sys
+import threading
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+
+from link import records
+from link.messages import Decoder, DecodeStats, Stream
+from link.samples import PLANT, State
+from link.signing import DEFAULT_KEY_ENV, SigningKey, SigningKeyError
+
+from . import scene
+from .blueprint import default_blueprint
+from .tlog import TlogWriter
+
+APPLICATION_ID = "drogue-hil"
+_STREAM_OF_KEY = {"sensors/imu": Stream.IMU, "sensors/attitude": Stream.ATTITUDE, "sensors/dgps": Stream.DGPS,
+                  "truth/state": Stream.TRUTH, "cmd/fins": Stream.FINS, "sync/step": Stream.STEP}
+_TEXT_LEVEL = {"info": "INFO", "warning": "WARN", "error": "ERROR"}
+_MAV_V2 = 0xFD
+
+
+def _frame_complete(buf: bytes) -> bool:
+    """A MAVLink 2 frame whose length matches its header (what a .tlog reader can step over)."""
+    if len(buf) < 12 or buf[0] != _MAV_V2:
+        return False
+    return len(buf) == 12 + buf[1] + (13 if buf[2] & 1 else 0)
+
+
+def _jsonable(v):
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_jsonable(x) for x in v]
+    return v
+
+
+@dataclasses.dataclass
+class KeyStats:
+    """What the recorder saw on one key."""
+
+    frames: int = 0
+    bytes: int = 0
+    decoded: int = 0
+    rejected: int = 0
+    undecoded: int = 0
+    reasons: dict = dataclasses.field(default_factory=lambda: defaultdict(int))
+
+
+class _Columns:
+    """Rows of one entity gathered during a flush: times and one float64 vector per row."""
+
+    __slots__ = ("t_ns", "recv_ns", "values")
+
+    def __init__(self):
+        self.t_ns: list[int] = []
+        self.recv_ns: list[int] = []
+        self.values: list = []
+
+    def add(self, t_ns: int, recv_ns: int, value) -> None:
+        self.t_ns.append(t_ns)
+        self.recv_ns.append(recv_ns)
+        self.values.append(value)
+
+
+class Recorder:
+    """Buffer raw payloads of one run and log them into a Rerun recording and a ``.tlog``.
+
+    Parameters
+    ----------
+    rrd_path : str or path-like
+        Rerun recording to create (streamed as it goes; closed by :meth:`close`).
+    tlog_path : str or path-like, optional
+        MAVLink log to create; None: no ``.tlog``.
+    key : SigningKey, optional
+        The run's signing key, to check and decode the fin commands. Without it the fin frames are
+        counted and written to the ``.tlog`` but not decoded (said once in ``events``).
+    recording_id : str, optional
+        Rerun recording id (e.g. the run's key prefix); default: a random one.
+    wall_offset_ns : int, optional
+        Added to every receive stamp (``time.monotonic_ns()``) to put ``receive_time`` and the
+        ``.tlog`` stamps on the Unix clock; default ``time.time_ns() - time.monotonic_ns()`` now.
+    blueprint : bool
+        Send the default blueprint (:func:`telemetry.blueprint.default_blueprint`) into the file.
+    """
+
+    def __init__(self, rrd_path, tlog_path=None, *, key: SigningKey | None = None,
+                 recording_id: str | None = None, wall_offset_ns: int | None = None, blueprint: bool = True):
+        self.rrd_path = Path(rrd_path)
+        self.wall_offset_ns = (time.time_ns() - time.monotonic_ns()) if wall_offset_ns is None else int(wall_offset_ns)
+        self._lock = threading.Lock()
+        self._flush_lock = threading.Lock()
+        self._buffer: list[tuple[str, bytes, int]] = []
+        self._key = key
+        self._decoders: dict[str, Decoder] = {}
+        self.keys: dict[str, KeyStats] = defaultdict(KeyStats)
+        self.run_info: dict | None = None
+        self.last_receive_ns: int | None = None
+        self.poweroff_receive_ns: int | None = None
+        self._heartbeat_state: dict[str, State] = {}
+        self._named: set[str] = set()
+        self._said: set[str] = set()
+        self._events = _Columns()
+        self._max_t_ns = 0
+        self.samples_logged = 0
+        self.flush_s: list[float] = []
+        self._closed = False
+        self._rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
+        self._rec.save(str(self.rrd_path))
+        if blueprint:
+            self._rec.send_blueprint(default_blueprint())
+        scene.log_static_scene(self._rec)
+        self._tlog = TlogWriter(tlog_path) if tlog_path is not None else None
+        if key is None:
+            self._say_once("no-key", "warning", "recorder: no signing key given: fin commands (cmd/fins) are "
+                           "counted and written to the .tlog but not decoded")
+
+    # hot path -------------------------------------------------------------------------------------
+    def on_payload(self, key_suffix: str, payload: bytes, recv_ns: int) -> None:
+        """Buffer one payload received on ``<prefix>/<key_suffix>`` at ``recv_ns`` (monotonic ns)."""
+        with self._lock:
+            self._buffer.append((key_suffix, payload, recv_ns))
+            self.last_receive_ns = recv_ns
+
+    # flushing -------------------------------------------------------------------------------------
+    def flush(self) -> int:
+        """Decode and log everything buffered; push the files to the OS. Returns the samples logged."""
+        with self._flush_lock:
+            if self._closed:
+                return 0
+            t0 = time.perf_counter()
+            with self._lock:
+                batch, self._buffer = self._buffer, []
+            rows: dict[str, _Columns] = defaultdict(_Columns)
+            strips = _Columns()
+            drogue = _Columns()
+            receiver = _Columns()
+            rejected_before = {k: s.rejected for k, s in self.keys.items()}
+            for key, payload, recv_ns in batch:
+                st = self.keys[key]
+                st.frames += 1
+                st.bytes += len(payload)
+                try:
+                    if key.startswith(scene.TELEMETRY_PREFIX):
+                        self._record(key, payload, recv_ns, st, rows, strips, drogue, receiver)
+                    else:
+                        self._frame(key, payload, recv_ns, st, rows)
+                except Exception as e:  # noqa: BLE001 - a sink must survive anything a payload does
+                    st.rejected += 1
+                    st.reasons[f"internal:{type(e).__name__}"] += 1
+            n = self._send(rows, strips, drogue, receiver)
+            self._report_rejections(rejected_before, batch[-1][2] if batch else time.monotonic_ns())
+            n += self._send_events()
+            self._rec.flush()
+            if self._tlog is not None:
+                self._tlog.flush()
+            self.samples_logged += n
+            self.flush_s.append(time.perf_counter() - t0)
+            return n
+
+    def _frame(self, key: str, payload: bytes, recv_ns: int, st: KeyStats, rows) -> None:
+        if key.startswith(scene.HEARTBEAT_PREFIX):
+            stream, base = Stream.HEARTBEAT, "link/heartbeat/" + key[len(scene.HEARTBEAT_PREFIX):]
+        else:
+            stream, base = _STREAM_OF_KEY.get(key), scene.MAVLINK_ENTITIES.get(key)
+            if stream is None:
+                st.rejected += 1
+                st.reasons["unknown_key"] += 1
+                self._say_once(f"unknown:{key}", "warning", f"recorder: payloads on unknown key {key!r} dropped")
+                return
+        if stream is Stream.FINS and self._key is None:
+            st.undecoded += 1
+            if _frame_complete(payload):
+                self._write_tlog(payload, recv_ns)
+            return
+        dec = self._decoders.get(key)
+        if dec is None:
+            dec = self._decoders[key] = Decoder(stream, key=self._key if stream is Stream.FINS else None,
+                                                drop_stale=False)
+        security_before = dec.stats.rejected_security
+        sample = dec.decode(payload)
+        if sample is None:
+            st.rejected += 1
+            if dec.stats.rejected_security != security_before:
+                self._write_tlog(payload, recv_ns)  # a genuine frame on the wire, just not admitted
+            return
+        st.decoded += 1
+        self._write_tlog(payload, recv_ns)
+        self._max_t_ns = max(self._max_t_ns, sample.t_ns)
+        for f in dataclasses.fields(sample):
+            if f.name in ("t_ns", "component"):
+                continue
+            v = getattr(sample, f.name)
+            rows[f"{base}/{f.name}"].add(sample.t_ns, recv_ns, v)
+        if stream is Stream.HEARTBEAT:
+            self._heartbeat(sample, recv_ns)
+
+    def _heartbeat(self, hb, recv_ns: int) -> None:
+        before = self._heartbeat_state.get(hb.component)
+        if before is not hb.state:
+            self._heartbeat_state[hb.component] = hb.state
+            self._event(hb.t_ns, recv_ns, "info",
+                        f"{hb.component}: state {before.name if before else '-'} -> {hb.state.name}")
+        if hb.component == PLANT.name and hb.state is State.POWEROFF and self.poweroff_receive_ns is None:
+            self.poweroff_receive_ns = recv_ns
+
+    def _record(self, key: str, payload: bytes, recv_ns: int, st: KeyStats, rows, strips, drogue, receiver) -> None:
+        try:
+            r = records.decode(payload)
+        except records.RecordError:
+            st.rejected += 1
+            st.reasons["malformed_record"] += 1
+            return
+        st.decoded += 1
+        name = key[len(scene.TELEMETRY_PREFIX):]
+        if r.kind == records.EVENT:
+            m = r.meta
+            self._event(r.t_ns, recv_ns, str(m.get("level", "info")), f"[{m.get('source', '?')}] {m.get('text', '')}")
+            return
+        if r.kind == "run_info":
+            self._run_info(r)
+            return
+        self._max_t_ns = max(self._max_t_ns, r.t_ns)
+        if r.kind == "plant":
+            base = "plant"
+            nodes = r.fields.get(scene.HOSE_FIELD)
+            if nodes is not None and nodes.ndim == 2 and nodes.shape[1] == 3:
+                strips.add(r.t_ns, recv_ns, nodes)
+            p = r.fields.get(scene.DROGUE_POSITION)
+            q = r.fields.get(scene.DROGUE_ATTITUDE)
+            if p is not None and p.shape == (3,):
+                drogue.add(r.t_ns, recv_ns, (p, q if q is not None and q.shape == (4,) else None))
+            pr = r.fields.get(scene.RECEIVER_POSITION)
+            if pr is not None and pr.shape == (3,):
+                receiver.add(r.t_ns, recv_ns, pr)
+        elif r.kind == "controller":
+            base = "controller"
+        elif r.kind == "link":
+            base = "link/" + (name[len("link/"):] if name.startswith("link/") else name)
+            streams = r.meta.get("streams")
+            if isinstance(streams, list):
+                for fname, v in r.fields.items():
+                    path = f"{base}/{fname}"
+                    if path not in self._named and v.ndim == 1 and len(v) == len(streams):
+                        self._name_series(path, fname, len(v), [str(s) for s in streams])
+        else:
+            base = "telemetry/" + name
+        for fname, v in r.fields.items():
+            if r.kind == "plant" and fname == scene.HOSE_FIELD:
+                continue  # the hose is drawn in world/hose
+            rows[f"{base}/{fname}"].add(r.t_ns, recv_ns, v.reshape(-1) if v.ndim > 1 else v)
+
+    def _run_info(self, r: records.Record) -> None:
+        info = {"t_ns": r.t_ns, "fields": {k: _jsonable(v) for k, v in r.fields.items()}, "meta": _jsonable(r.meta)}
+        self.run_info = info
+        plain = {k: v for k, v in r.meta.items() if isinstance(v, str | int | float | bool)}
+        fields = {k: np.atleast_1d(v) for k, v in r.fields.items()}
+        self._rec.log("run_info", rr.AnyValues(run_info_json=json.dumps(info), **plain, **fields), static=True)
+        lines = [f"- **{k}**: {v}" for k, v in {**info["meta"], **info["fields"]}.items()]
+        self._rec.log("run_info/summary", rr.TextDocument("# Run\n" + "\n".join(lines), media_type="text/markdown"),
+                      static=True)
+
+    # logging helpers ------------------------------------------------------------------------------
+    def _write_tlog(self, frame: bytes, recv_ns: int) -> None:
+        if self._tlog is not None:
+            self._tlog.write(frame, max(0, (recv_ns + self.wall_offset_ns) // 1000))
+
+    def _event(self, t_ns: int, recv_ns: int, level: str, text: str) -> None:
+        self._events.add(t_ns, recv_ns, (_TEXT_LEVEL.get(level, level.upper()), text))
+
+    def _say_once(self, tag: str, level: str, text: str) -> None:
+        if tag not in self._said:
+            self._said.add(tag)
+            now = time.monotonic_ns()
+            self._event(self._max_t_ns, now, level, text)
+
+    def _report_rejections(self, before: dict, recv_ns: int) -> None:
+        for key, st in self.keys.items():
+            new = st.rejected - before.get(key, 0)
+            if new:
+                reasons = dict(st.reasons)
+                dec = self._decoders.get(key)
+                if dec is not None:
+                    reasons.update({r: getattr(dec.stats, r) for r in DecodeStats.MALFORMED + DecodeStats.SECURITY
+                                    if getattr(dec.stats, r)})
+                detail = ", ".join(f"{k} {v}" for k, v in sorted(reasons.items()))
+                self._event(self._max_t_ns, recv_ns, "warning",
+                            f"recorder: {new} payload(s) rejected on {key} (so far: {detail})")
+
+    def _indexes(self, t_ns, recv_ns) -> list[rr.TimeColumn]:
+        t = np.asarray(t_ns, dtype=np.int64)
+        w = np.asarray(recv_ns, dtype=np.int64) + self.wall_offset_ns
+        return [rr.TimeColumn(scene.SIM_TIME, duration=t.view("timedelta64[ns]")),
+                rr.TimeColumn(scene.RECEIVE_TIME, timestamp=w.view("datetime64[ns]"))]
+
+    def _name_series(self, path: str, field: str, n: int, streams: list[str] | None = None) -> None:
+        self._named.add(path)
+        self._rec.log(path, rr.SeriesLines(names=scene.series_names(field, n, streams)), static=True)
+
+    def _send(self, rows: dict[str, _Columns], strips: _Columns, drogue: _Columns, receiver: _Columns) -> int:
+        n = 0
+        for path, c in rows.items():
+            groups = defaultdict(list)  # a publisher may change a field's length mid-run: one chunk per length
+            for i, v in enumerate(c.values):
+                groups[np.size(v)].append(i)
+            for width, idx in groups.items():
+                values = np.asarray([c.values[i] for i in idx], dtype=np.float64).reshape(len(idx), width)
+                if path not in self._named:
+                    self._name_series(path, path.rsplit("/", 1)[-1], width)
+                t = [c.t_ns[i] for i in idx]
+                r = [c.recv_ns[i] for i in idx]
+                self._rec.send_columns(path, indexes=self._indexes(t, r),
+                                       columns=rr.Scalars.columns(scalars=values if width > 1 else values[:, 0]))
+                n += len(idx)
+        if strips.values:
+            self._rec.send_columns("world/hose", indexes=self._indexes(strips.t_ns, strips.recv_ns),
+                                   columns=rr.LineStrips3D.columns(strips=strips.values))
+            n += len(strips.values)
+        if drogue.values:
+            p = np.asarray([v[0] for v in drogue.values])
+            have_q = [v[1] is not None for v in drogue.values]
+            if all(have_q):
+                q = np.asarray([v[1] for v in drogue.values])[:, [1, 2, 3, 0]]  # (w,x,y,z) -> rerun's (x,y,z,w)
+                cols = rr.Transform3D.columns(translation=p, quaternion=q)
+            else:
+                cols = rr.Transform3D.columns(translation=p)
+            self._rec.send_columns("world/drogue", indexes=self._indexes(drogue.t_ns, drogue.recv_ns), columns=cols)
+            n += len(p)
+        if receiver.values:
+            self._rec.send_columns("world/receiver", indexes=self._indexes(receiver.t_ns, receiver.recv_ns),
+                                   columns=rr.Transform3D.columns(translation=np.asarray(receiver.values)))
+            n += len(receiver.values)
+        if self.keys:
+            now = time.monotonic_ns()
+            for key, st in self.keys.items():
+                path = f"link/recorder/{key}"
+                if path not in self._named:
+                    self._named.add(path)
+                    self._rec.log(path, rr.SeriesLines(names=["frames", "decoded", "rejected"]), static=True)
+                self._rec.send_columns(path, indexes=self._indexes([self._max_t_ns], [now]),
+                                       columns=rr.Scalars.columns(
+                                           scalars=np.array([[st.frames, st.decoded, st.rejected]], dtype=float)))
+        return n
+
+    def _send_events(self) -> int:
+        ev, self._events = self._events, _Columns()
+        if not ev.values:
+            return 0
+        self._rec.send_columns("events", indexes=self._indexes(ev.t_ns, ev.recv_ns),
+                               columns=rr.TextLog.columns(text=[v[1] for v in ev.values],
+                                                          level=[v[0] for v in ev.values]))
+        return len(ev.values)
+
+    # end ------------------------------------------------------------------------------------------
+    def close(self) -> None:
+        """Flush, then close the ``.rrd`` (writing its footer) and the ``.tlog``. Idempotent."""
+        if self._closed:
+            return
+        self.flush()
+        with self._flush_lock:
+            self._closed = True
+            self._rec.flush()
+            self._rec.disconnect()
+            if self._tlog is not None:
+                self._tlog.close()
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def stats(self) -> dict:
+        """Counters as a JSON-ready dict (what ``recorder.json`` holds)."""
+        flush = np.asarray(self.flush_s) if self.flush_s else np.zeros(1)
+        busy = float(np.sum(self.flush_s))
+        decoders = {k: d.stats.as_dict() for k, d in self._decoders.items()}
+        return {
+            "rrd": str(self.rrd_path),
+            "tlog": str(self._tlog.path) if self._tlog is not None else None,
+            "tlog_frames": self._tlog.frames if self._tlog is not None else 0,
+            "keys": {k: {"frames": s.frames, "bytes": s.bytes, "decoded": s.decoded, "rejected": s.rejected,
+                         "undecoded": s.undecoded, "reasons": dict(s.reasons), **({"decoder": decoders[k]}
+                                                                                  if k in decoders else {})}
+                     for k, s in sorted(self.keys.items())},
+            "frames": sum(s.frames for s in self.keys.values()),
+            "decoded": sum(s.decoded for s in self.keys.values()),
+            "rejected": sum(s.rejected for s in self.keys.values()),
+            "samples_logged": self.samples_logged,
+            "flushes": len(self.flush_s),
+            "flush_ms": {"mean": float(flush.mean() * 1e3), "max": float(flush.max() * 1e3), "total": busy * 1e3},
+            "samples_per_s": self.samples_logged / busy if busy > 0 else None,
+            "run_info": self.run_info,
+            "plant_poweroff_seen": self.poweroff_receive_ns is not None,
+        }
+
+
+# the recorder process -----------------------------------------------------------------------------
+FLUSH_PERIOD_S = 0.5
+QUIET_AFTER_POWEROFF_S = 1.0
+MAX_WAIT_AFTER_POWEROFF_S = 5.0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="drogue-hil record",
+                                description="Record every message of a run into Rerun (.rrd) and MAVLink (.tlog).")
+    p.add_argument("--prefix", required=True, help="the run's Zenoh key prefix, e.g. drogue/<run_id>")
+    p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT", required=True,
+                   help="Zenoh endpoint to connect to (repeatable), e.g. tcp/127.0.0.1:7447")
+    p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                   help="Zenoh endpoint to listen on (default: none)")
+    p.add_argument("--out", required=True, type=Path, help="output folder: run.rrd, run.tlog, recorder.json")
+    p.add_argument("--rrd", type=Path, help="Rerun file (default OUT/run.rrd)")
+    p.add_argument("--tlog", type=Path, help="MAVLink log (default OUT/run.tlog)")
+    p.add_argument("--stats", type=Path, help="statistics JSON (default OUT/recorder.json)")
+    p.add_argument("--key-env", default=DEFAULT_KEY_ENV, metavar="VAR",
+                   help=f"environment variable holding the signing key as hex (default {DEFAULT_KEY_ENV})")
+    p.add_argument("--flush-s", type=float, default=FLUSH_PERIOD_S, help="flush period, s (default 0.5)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The recorder process; stops on SIGTERM/SIGINT or after the plant's POWEROFF heartbeat and 1 s of quiet."""
+    args = build_parser().parse_args(argv)
+    from link.keys import KeyExprError, Keys
+    from link.transport import Subscriber, TransportError, session
+
+    def fail(msg: str) -> int:
+        print(f"drogue-hil record: {msg}", file=sys.stderr)
+        return 2
+
+    try:
+        keys = Keys(args.prefix)
+    except KeyExprError as e:
+        return fail(str(e))
+    if not args.flush_s > 0:
+        return fail(f"--flush-s must be > 0, got {args.flush_s}")
+    key = None
+    if os.environ.get(args.key_env):
+        try:
+            key = SigningKey.from_env(args.key_env)
+        except SigningKeyError as e:
+            return fail(str(e))
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        return fail(f"output folder {args.out}: {e.strerror or e}")
+    rrd = args.rrd or args.out / "run.rrd"
+    tlog = args.tlog or args.out / "run.tlog"
+    stats_path = args.stats or args.out / "recorder.json"
+
+    stop = threading.Event()
+    reason = {"why": "signal"}
+
+    def on_signal(signum, _frame):
+        reason["why"] = signal.Signals(signum).name
+        stop.set()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    recorder = Recorder(rrd, tlog, key=key, recording_id=args.prefix)
+    skip = len(keys.prefix) + 1
+    started = time.monotonic()
+    try:
+        with session("peer", listen=args.listen, connect=args.connect) as s:
+            sub = Subscriber(s, keys.everything,
+                             callback=lambda r: recorder.on_payload(r.key[skip:], r.payload, r.receive_ns))
+            print(f"drogue-hil record: recording {keys.everything} into {rrd}", file=sys.stderr, flush=True)
+            next_flush = time.monotonic() + args.flush_s
+            while not stop.wait(0.05):
+                now = time.monotonic()
+                if now >= next_flush:
+                    recorder.flush()
+                    next_flush = now + args.flush_s
+                off = recorder.poweroff_receive_ns
+                if off is not None:
+                    now_ns, last = time.monotonic_ns(), recorder.last_receive_ns or off
+                    if (now_ns - last >= QUIET_AFTER_POWEROFF_S * 1e9
+                            or now_ns - off >= MAX_WAIT_AFTER_POWEROFF_S * 1e9):
+                        reason["why"] = "plant poweroff"
+                        break
+            sub.close()
+    except TransportError as e:
+        recorder.close()
+        return fail(str(e))
+    finally:
+        recorder.close()
+    stats = recorder.stats() | {"stopped_by": reason["why"], "wall_s": time.monotonic() - started,
+                                "prefix": keys.prefix}
+    stats_path.write_text(json.dumps(stats, indent=2, default=str) + "\n")
+    print(f"drogue-hil record: {stats['frames']} payloads ({stats['rejected']} rejected), "
+          f"{stats['samples_logged']} samples, stopped by {reason['why']}; {rrd}, {tlog}, {stats_path}",
+          file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
