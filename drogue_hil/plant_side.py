@@ -109,13 +109,17 @@ class PlantSide:
         self.events: list[Event] = []
         self.telemetry = telemetry
         self.records: list[bytes] = []
+        self._snapshots: list[tuple] = []
         self.truths: list[TruthSample] = []
         self.max_drift = 0.0
         self._last_cmd_t_ns = -1
         self._last_valid_ns = 0
         self._failsafe_ns = 0
         self.series = Series()
+        self.max_drift = self.plant.link_length_error()  # also loads the compiled kernel now
         self._record()
+        if telemetry:  # encode the first record now: loads the compiled helpers before any loop runs
+            self._encode_snapshot(self._snapshots.pop())
 
     # inputs ------------------------------------------------------------------------------------
     @property
@@ -198,24 +202,28 @@ class PlantSide:
             self._telemetry_record(p)
 
     def _telemetry_record(self, p: np.ndarray) -> None:
+        # snapshot now (cheap copies); encode later in take_outputs, off the sensor frames' path
         tr = self.plant.truth()
-        q = tr.q_TB / np.linalg.norm(tr.q_TB)
-        ref = self.setup.p_ref_T
-        self.truths.append(TruthSample(tr.t_ns, q, tr.w_B, p, tr.v_D_T, self._specific_force(tr),
-                                       float(np.linalg.norm(tr.v_D_T - tr.w_air_D_T))))
         env, n = self.plant.env, self.setup.model.n
         p_rx = np.full(3, np.nan)
         if env.on[1]:
             receiver_position(env.receiver, tr.t_ns * 1e-9, p_rx)
-        w_steady = env.held[n] if env.on[3] else np.full(3, np.nan)
-        w_gust = tr.w_air_D_T - env.w_inf_T - w_steady if env.on[3] else np.full(3, np.nan)
+        w_steady = env.held[n].copy() if env.on[3] else np.full(3, np.nan)
+        self._snapshots.append((tr, p, self.act.cmd_rad.copy(), p_rx, w_steady, float(self.failsafe)))
+
+    def _encode_snapshot(self, snap) -> None:
+        tr, p, cmd, p_rx, w_steady, failsafe = snap
+        q = tr.q_TB / np.linalg.norm(tr.q_TB)
+        env = self.plant.env
+        self.truths.append(TruthSample(tr.t_ns, q, tr.w_B, p, tr.v_D_T, self._specific_force(tr),
+                                       float(np.linalg.norm(tr.v_D_T - tr.w_air_D_T))))
+        w_gust = tr.w_air_D_T - env.w_inf_T - w_steady
         self.records.append(records.encode("plant", tr.t_ns, {
             "nodes_T": tr.nodes_T, "p_TD_T": p, "v_TD_T": tr.v_D_T, "q_TD": q, "omega_D": tr.w_B,
-            "alpha_beta_rad": tr.alpha_beta_rad, "deviation_T": p - ref,
-            "fin_cmd_rad": self.act.cmd_rad, "fin_rad": tr.fin_rad, "F_aero_T": tr.F_aero_T,
+            "alpha_beta_rad": tr.alpha_beta_rad, "deviation_T": p - self.setup.p_ref_T,
+            "fin_cmd_rad": cmd, "fin_rad": tr.fin_rad, "F_aero_T": tr.F_aero_T,
             "M_aero_D": tr.M_aero_B, "tension_N": tr.tension_n, "w_air_T": tr.w_air_D_T,
-            "w_steady_T": w_steady, "w_gust_T": w_gust,
-            "p_receiver_T": p_rx, "failsafe": float(self.failsafe),
+            "w_steady_T": w_steady, "w_gust_T": w_gust, "p_receiver_T": p_rx, "failsafe": failsafe,
         }))
 
     def _specific_force(self, tr) -> np.ndarray:
@@ -224,6 +232,9 @@ class PlantSide:
 
     def take_outputs(self) -> tuple[list[bytes], list[TruthSample], list[Event]]:
         """Telemetry records, truth samples and events produced since the last call."""
+        for snap in self._snapshots:
+            self._encode_snapshot(snap)
+        self._snapshots = []
         out = (self.records, self.truths, self.events)
         self.records, self.truths, self.events = [], [], []
         return out

@@ -6,8 +6,9 @@ signed fin command per tick. It knows the plant only through these messages and 
 * ``lockstep``: tick when the plant's step marker has arrived together with every sensor frame
   the marker counts; the command carries the step's instant.
 * ``realtime``: a 100 Hz loop paced on the monotonic clock, ``phase`` after the sensor instants so
-  that the newest IMU sample is in; the command carries the time of the newest IMU sample it used,
-  so the plant can measure the whole sensor -> command -> applied round trip.
+  that the newest IMU sample is in; the command carries the tick's bench time. The report lists,
+  per command, the age of the newest IMU sample it used; the plant lists when each command was
+  applied; the launcher joins the two into the sensor -> command -> applied round trip.
 
 The controller stops cleanly when the plant powers off (heartbeat POWEROFF, or the final step
 marker) or goes silent for ``peer_timeout_s``; it never outlives its plant.
@@ -15,6 +16,7 @@ marker) or goes silent for ``peer_timeout_s``; it never outlives its plant.
 
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import threading
@@ -76,10 +78,14 @@ class ControllerProcess:
         self.keys = keys
         self.decoders = {keys.of(s.value): Decoder(s) for s in _SENSOR_STREAMS}
         self.dec_step = Decoder(Stream.STEP)
-        self.dec_hb = Decoder(Stream.HEARTBEAT)
+        # liveness, not data: a repeated stamp (the POWEROFF beat right after the last periodic one)
+        # must still count
+        self.dec_hb = Decoder(Stream.HEARTBEAT, drop_stale=False)
         self.frames_received = 0
         self.sensor_latency_ns: list[int] = []
         self.sensor_to_command_ns: list[int] = []
+        self.sensor_latency_t_ns: list[int] = []
+        self.command_ticks_ns: list[int] = []
         self.compute_ns: list[int] = []
         self.commands_sent = 0
         self.plant_lost = False
@@ -118,6 +124,7 @@ class ControllerProcess:
             self._epoch = r.receive_ns - sample.t_ns
         if isinstance(sample, (ImuSample, AttitudeSample)) and self.opt.mode == "realtime":
             self.sensor_latency_ns.append(r.receive_ns - self._epoch - sample.t_ns)
+            self.sensor_latency_t_ns.append(sample.t_ns)
         self.side.offer(sample)
 
     def _plant_epoch(self) -> int | None:
@@ -140,20 +147,21 @@ class ControllerProcess:
                     self.plant_done = True
 
     # output ------------------------------------------------------------------------------------
-    def _send(self, now_ns: int, stamp_ns: int | None, lateness_ns: int = 0) -> None:
+    def _send(self, now_ns: int, data_ns: int | None, lateness_ns: int = 0) -> None:
         c0 = time.perf_counter_ns()
         cmd = self.side.tick(now_ns)
-        if stamp_ns is not None and stamp_ns != cmd.t_ns:
-            cmd = type(cmd)(stamp_ns, cmd.delta_fwd_rad, cmd.delta_aft_rad, cmd.mode, cmd.lockstep)
         compute = time.perf_counter_ns() - c0
         self.pub_cmd.put(self.enc.encode(cmd))
         self.commands_sent += 1
+        if self.opt.mode == "realtime":
+            time.sleep(50e-6)  # let the put leave before the bookkeeping below (zenoh needs the GIL)
         self.compute_ns.append(compute)
         wall = time.monotonic_ns()
         period = None if self._last_tick_wall is None else wall - self._last_tick_wall
         self._last_tick_wall = wall
-        if self.opt.mode == "realtime" and stamp_ns is not None and self._epoch is not None:
-            self.sensor_to_command_ns.append(wall - self._epoch - stamp_ns)
+        if self.opt.mode == "realtime" and data_ns is not None and self._epoch is not None:
+            self.sensor_to_command_ns.append(wall - self._epoch - data_ns)
+            self.command_ticks_ns.append(now_ns)
         last = self.side.last
         groups = self.side.groups
         fields = {
@@ -187,6 +195,7 @@ class ControllerProcess:
     def run(self) -> dict:
         t0 = time.perf_counter()
         self._last_plant_ns = None
+        self.side.warm_up()
         self.meet()
         if self.opt.mode == "lockstep":
             self._lockstep()
@@ -225,9 +234,26 @@ class ControllerProcess:
             self._send(t_k, None)
 
     def _realtime(self) -> None:
+        import sys
+
+        sys.setswitchinterval(1e-4)  # see plant.process: let Zenoh's threads have the GIL promptly
+        gc.collect()
+        gc.freeze()
+        gc.disable()  # see plant.process.quiet_gc (not imported: the controller stands alone)
+        try:
+            self._realtime_loop()
+        finally:
+            gc.enable()
+            gc.unfreeze()
+
+    def _realtime_loop(self) -> None:
         self.sched = realtime_scheduling(self.opt.realtime_priority)
-        if self._epoch is None:
+        if self._epoch is not None:
+            self.clock = "epoch given on the command line"
+        else:
             self._epoch = self._plant_epoch()
+            self.clock = "plant's epoch (run_info)" if self._epoch is not None else \
+                "first sample (no run_info): latencies relative to the first frame's"
         if self._epoch is None:  # no epoch announced: the first sample fixes the plant's clock
             r = self.sub_sensors.recv(timeout_s=self.opt.peer_timeout_s)
             if r is None:
@@ -255,7 +281,7 @@ class ControllerProcess:
                 self._lost(now, "no sensor data and no heartbeat")
                 return
             imu = self.side.latch.latest.get("imu")
-            self._send(now, imu[0] if imu is not None else now, lateness)
+            self._send(now, imu[0] if imu is not None else None, lateness)
 
     # report --------------------------------------------------------------------------------------
     def report(self, wall_s: float) -> dict:
@@ -271,6 +297,7 @@ class ControllerProcess:
             "mode": self.opt.mode,
             "wall_s": wall_s,
             "scheduling": self.sched,
+            "clock": getattr(self, "clock", "sim time (lockstep)"),
             "loop": self.loop_stats.as_dict() if self.loop_stats is not None else None,
             "commands_sent": self.commands_sent,
             "down_injected": self.pub_cmd.stats.as_dict(),
@@ -280,11 +307,14 @@ class ControllerProcess:
             "lost_frames": {k: s.lost for k, s in dec.items()},
             "sensor_latency_ms": pct(self.sensor_latency_ns),
             "sensor_to_command_ms": pct(self.sensor_to_command_ns),
-            "controller_tick_us": float(np.mean(self.compute_ns) / 1e3) if self.compute_ns else None,
+            # median: the first ticks of a fresh process include loading the compiled law
+            "controller_tick_us": float(np.median(self.compute_ns) / 1e3) if self.compute_ns else None,
             "controller_modes": dict(sorted(self.side.mode_ticks.items())),
             "failsafe_events": self.side.failsafe_entries,
             "plant_lost": self.plant_lost,
             "plant_done": self.plant_done,
             "stopped_by": self.stop_reason,
             "pid": os.getpid(),
+            "_sensor_latency": {"t_ns": self.sensor_latency_t_ns, "latency_ns": self.sensor_latency_ns},
+            "_per_command": {"t_ns": self.command_ticks_ns, "data_age_ns": self.sensor_to_command_ns},
         }

@@ -63,6 +63,13 @@ class ControllerSide:
         self.failsafe_entries = 0
         self._last_mode: Mode | None = None
 
+    def warm_up(self) -> None:
+        """Run the law once on no data and reset it: a fresh process loads the compiled law now,
+        not on its first real tick (tens of milliseconds)."""
+        if self.law is not None:
+            self.law.step(0, {})
+            self.law.reset()
+
     def offer(self, samples: Sample | Iterable[Sample]) -> None:
         """Take sensor samples (other sample types are ignored)."""
         if isinstance(samples, (list, tuple)):

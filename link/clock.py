@@ -26,8 +26,11 @@ import numpy as np
 def realtime_scheduling(priority: int = 50) -> str:
     """Ask for SCHED_FIFO at ``priority`` for the calling thread; return what happened, in words.
 
-    The answer is ``"SCHED_FIFO <priority>"`` or ``"refused: <reason>"``; the caller reports it.
+    The answer is ``"SCHED_FIFO <priority>"``, ``"refused: <reason>"`` or, for ``priority`` 0,
+    ``"not requested"``; the caller reports it.
     """
+    if priority <= 0:
+        return "not requested (priority 0)"
     if not hasattr(os, "sched_setscheduler"):
         return "refused: this platform has no sched_setscheduler"
     try:
@@ -43,25 +46,34 @@ def realtime_scheduling(priority: int = 50) -> str:
 class LoopStats:
     """Timing of a paced loop: lateness and period per iteration (int ns), deadline misses.
 
-    A *miss* is a wake-up later than ``miss_ns`` after its deadline.
+    A *miss* is a wake-up later than ``miss_ns`` after its deadline. Misses in the first
+    ``warmup_ns`` of the loop (a fresh process loading its compiled code, the peer doing the same)
+    are counted apart, in ``startup_misses``.
     """
 
     period_ns: int
     miss_ns: int
+    warmup_ns: int = 0
 
     def __post_init__(self):
         self.lateness_ns = array("q")
         self.actual_period_ns = array("q")
         self.misses = 0
+        self.startup_misses = 0
         self.worst_miss_ns = 0
+        self.miss_at_ns: list[tuple[int, int]] = []  # (deadline in bench time, lateness), first 100
 
-    def add(self, lateness_ns: int, period_ns: int | None) -> None:
+    def add(self, lateness_ns: int, period_ns: int | None, at_ns: int = 0) -> None:
         self.lateness_ns.append(lateness_ns)
         if period_ns is not None:
             self.actual_period_ns.append(period_ns)
-        if lateness_ns > self.miss_ns:
+        if lateness_ns > self.miss_ns and at_ns < self.warmup_ns:
+            self.startup_misses += 1
+        elif lateness_ns > self.miss_ns:
             self.misses += 1
             self.worst_miss_ns = max(self.worst_miss_ns, lateness_ns)
+            if len(self.miss_at_ns) < 100:
+                self.miss_at_ns.append((at_ns, lateness_ns))
 
     def as_dict(self) -> dict:
         """``lateness_ms`` and ``period_jitter_ms`` (|period - nominal|) as {p50, p99, max}, misses."""
@@ -76,7 +88,9 @@ class LoopStats:
         return {"iterations": len(self.lateness_ns), "period_ms": self.period_ns / 1e6,
                 "lateness_ms": pct(self.lateness_ns), "period_jitter_ms": pct(jitter),
                 "deadline_misses": self.misses, "miss_threshold_ms": self.miss_ns / 1e6,
-                "worst_miss_ms": self.worst_miss_ns / 1e6}
+                "startup_misses": self.startup_misses, "warmup_ms": self.warmup_ns / 1e6,
+                "worst_miss_ms": self.worst_miss_ns / 1e6,
+                "misses_at": [{"t_s": t / 1e9, "late_ms": late / 1e6} for t, late in self.miss_at_ns]}
 
 
 class Pacer:
@@ -94,20 +108,22 @@ class Pacer:
         instants so it sees them).
     miss_ns : int
         Lateness counted as a deadline miss.
+    warmup_ns : int
+        Misses before this bench time count as start-up misses.
 
     A loop that falls more than a period behind does not burst through the missed iterations:
     :meth:`wait` returns the newest instant already past and the caller catches up at once.
     """
 
     def __init__(self, period_ns: int, epoch_ns: int, *, spin_ns: int = 300_000, phase_ns: int = 0,
-                 miss_ns: int | None = None):
+                 miss_ns: int | None = None, warmup_ns: int = 100_000_000):
         if period_ns <= 0:
             raise ValueError(f"period_ns must be > 0, got {period_ns}")
         self.period_ns = int(period_ns)
         self.epoch_ns = int(epoch_ns)
         self.spin_ns = int(spin_ns)
         self.phase_ns = int(phase_ns)
-        self.stats = LoopStats(self.period_ns, int(miss_ns if miss_ns is not None else period_ns))
+        self.stats = LoopStats(self.period_ns, int(miss_ns if miss_ns is not None else period_ns), int(warmup_ns))
         self._k = max((time.monotonic_ns() - self.epoch_ns - self.phase_ns) // self.period_ns, -1)
         self._last_wake: int | None = None
 
@@ -132,7 +148,8 @@ class Pacer:
             while (now := time.monotonic_ns()) < deadline:
                 pass
         lateness = now - deadline
-        self.stats.add(lateness, None if self._last_wake is None else now - self._last_wake)
+        self.stats.add(lateness, None if self._last_wake is None else now - self._last_wake,
+                       deadline - self.epoch_ns)
         self._last_wake = now
         if lateness >= self.period_ns:
             self._k += lateness // self.period_ns

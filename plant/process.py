@@ -18,6 +18,8 @@ wrong-key, replayed and malformed frames are counted and dropped.
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import os
 import signal
 import threading
@@ -36,6 +38,13 @@ from link.transport import ImpairedPublisher, Publisher, Subscriber
 _SENSOR_STREAMS = (Stream.IMU, Stream.ATTITUDE, Stream.DGPS)
 _HEARTBEAT_NS = 1_000_000_000
 _LINK_STATS_NS = 1_000_000_000
+_YIELD_S = 50e-6
+# realtime: telemetry is encoded and sent this long after the record instant, in an iteration
+# without sensor frames, so its Python work never delays them
+_OUTPUT_PHASE_NS = 3_000_000
+# Zenoh's callback threads need the GIL to stamp and queue a sample; a shorter switch interval
+# than CPython's 5 ms keeps them from waiting behind the loop's Python work
+SWITCH_INTERVAL_S = 1e-4
 
 
 @dataclass
@@ -60,6 +69,21 @@ class PlantLinkOptions:
     seed: int = 0
     realtime_priority: int = 50
     run_info: dict = field(default_factory=dict)
+
+
+@contextlib.contextmanager
+def quiet_gc():
+    """No cyclic garbage collection inside a realtime loop: a full collection stalls it for
+    milliseconds, and the loop makes no reference cycles worth collecting. Setup objects are
+    frozen out of the collector's view; collection resumes afterwards."""
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+    try:
+        yield
+    finally:
+        gc.enable()
+        gc.unfreeze()
 
 
 class _Stop:
@@ -104,12 +128,15 @@ class PlantProcess:
         self.sub_cmd = Subscriber(session, keys.fins, fifo=10_000)
         self.sub_hb = Subscriber(session, keys.heartbeat("controller"), ring=4)
         self.dec_cmd = Decoder(Stream.FINS, key=signing_key)
-        self.dec_hb = Decoder(Stream.HEARTBEAT)
+        # liveness, not data: a repeated stamp (the POWEROFF beat right after the last periodic one)
+        # must still count
+        self.dec_hb = Decoder(Stream.HEARTBEAT, drop_stale=False)
         self.frames_sent = 0
         self.controller_alive = True
         self.controller_lost_at_ns: int | None = None
         self.command_latency_ns: list[int] = []
-        self.round_trip_ns: list[int] = []
+        self.applied_t_ns: list[int] = []  # realtime: tick stamp of each applied command
+        self.applied_after_ns: list[int] = []  # ... and how long after that tick it took effect
         self.events_sent = 0
         self.stop = _Stop()
         self.sched = "not requested (lockstep)"
@@ -242,7 +269,14 @@ class PlantProcess:
             return
 
     def _realtime(self) -> None:
+        import sys
+
         side = self.side
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
+        with quiet_gc():
+            self._realtime_loop(side)
+
+    def _realtime_loop(self, side) -> None:
         self.sched = realtime_scheduling(self.opt.realtime_priority)
         epoch = self.epoch_ns
         pacer = Pacer(side.dt_ns, epoch, spin_ns=int(self.opt.spin_us * 1e3), miss_ns=side.dt_ns)
@@ -253,16 +287,20 @@ class PlantProcess:
             target = min(pacer.wait(), side.end_ns)
             if target <= side.t_ns:
                 continue
+            self.publish_samples(side.advance_to(target))
+            # zenoh-python finishes a put only once this thread lets go of the GIL: yield at once
+            # so the frames leave now, not after the rest of the iteration (0.7 ms -> 0.2 ms)
+            time.sleep(_YIELD_S)
             for r in self.sub_cmd.drain():
                 cmd = self._decode_command(r.payload)
                 if cmd is None:
                     continue
-                now = r.receive_ns - epoch
-                self.command_latency_ns.append(now - cmd.t_ns)
+                self.command_latency_ns.append(r.receive_ns - epoch - cmd.t_ns)
                 if side.apply_command(cmd):
-                    self.round_trip_ns.append(time.monotonic_ns() - epoch - cmd.t_ns)
-            self.publish_samples(side.advance_to(target))
-            self.publish_outputs()
+                    self.applied_t_ns.append(cmd.t_ns)
+                    self.applied_after_ns.append(time.monotonic_ns() - epoch - cmd.t_ns)
+            if side.t_ns % side.record_ns == _OUTPUT_PHASE_NS or side.t_ns >= side.end_ns:
+                self.publish_outputs()
             self._periodic(side.t_ns)
             if side.t_ns >= next_check:
                 next_check += 100_000_000
@@ -288,7 +326,6 @@ class PlantProcess:
 
         side = self.side
         summary = side.summary()
-        up_sent = sum(p.stats.sent for p in self.pubs.values())
         up_lost_wall = sum(p.stats.lost for p in self.pubs.values())
         return {
             **summary,
@@ -301,19 +338,20 @@ class PlantProcess:
             "deadline_misses": self.loop_stats.misses if self.loop_stats is not None else 0,
             "controller_lost_at_s": None if self.controller_lost_at_ns is None else self.controller_lost_at_ns * 1e-9,
             "stopped_by": self.stop.reason,
-            "sensor_frames": {"offered": side.up.stats.sent + (up_sent if self.opt.mode == "realtime" else 0),
+            "sensor_frames": {"offered": side.up.stats.sent,
                               "lost_injected": side.up.stats.lost + up_lost_wall,
                               "published": self.frames_sent},
             "up_injected": side.up.stats.as_dict() if self.opt.mode == "lockstep"
             else {k: sum(p.stats.as_dict()[k] for p in self.pubs.values()) for k in ("sent", "lost", "duplicated", "reordered")},
             "down_injected": side.down.stats.as_dict(),
             "command_latency_ms": pct(self.command_latency_ns),
-            "round_trip_ms": pct(self.round_trip_ns),
+            "command_applied_ms": pct(self.applied_after_ns),
             "decoder": self.dec_cmd.stats.as_dict(),
             "rejected_commands": self.dec_cmd.stats.rejected_security,
             "malformed_commands": self.dec_cmd.stats.malformed,
             "events_sent": self.events_sent,
             "pid": os.getpid(),
+            "_per_command": {"t_ns": self.applied_t_ns, "applied_after_ns": self.applied_after_ns},
         }
 
     def close(self) -> None:

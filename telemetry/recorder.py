@@ -32,6 +32,7 @@ import threading
 import time
 from collections import defaultdict
 from pathlib import Path
+from typing import Self
 
 import numpy as np
 import rerun as rr
@@ -84,7 +85,7 @@ class KeyStats:
 class _Columns:
     """Rows of one entity gathered during a flush: times and one float64 vector per row."""
 
-    __slots__ = ("t_ns", "recv_ns", "values")
+    __slots__ = ("recv_ns", "t_ns", "values")
 
     def __init__(self):
         self.t_ns: list[int] = []
@@ -270,7 +271,7 @@ class Recorder:
         elif r.kind == "controller":
             base = "controller"
         elif r.kind == "link":
-            base = "link/" + (name[len("link/"):] if name.startswith("link/") else name)
+            base = "link/" + (name.removeprefix("link/"))
             streams = r.meta.get("streams")
             if isinstance(streams, list):
                 for fname, v in r.fields.items():
@@ -370,10 +371,13 @@ class Recorder:
                 path = f"link/recorder/{key}"
                 if path not in self._named:
                     self._named.add(path)
-                    self._rec.log(path, rr.SeriesLines(names=["frames", "decoded", "rejected"]), static=True)
+                    self._rec.log(path, rr.SeriesLines(names=["frames", "decoded", "rejected", "lost (seq gaps)"]),
+                                  static=True)
+                dec = self._decoders.get(key)
+                lost = dec.stats.lost if dec is not None else 0
                 self._rec.send_columns(path, indexes=self._indexes([self._max_t_ns], [now]),
                                        columns=rr.Scalars.columns(
-                                           scalars=np.array([[st.frames, st.decoded, st.rejected]], dtype=float)))
+                                           scalars=np.array([[st.frames, st.decoded, st.rejected, lost]], dtype=float)))
         return n
 
     def _send_events(self) -> int:
@@ -398,7 +402,7 @@ class Recorder:
             if self._tlog is not None:
                 self._tlog.close()
 
-    def __enter__(self) -> Recorder:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -433,6 +437,7 @@ class Recorder:
 FLUSH_PERIOD_S = 0.5
 QUIET_AFTER_POWEROFF_S = 1.0
 MAX_WAIT_AFTER_POWEROFF_S = 5.0
+NICE = 10
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -450,6 +455,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--key-env", default=DEFAULT_KEY_ENV, metavar="VAR",
                    help=f"environment variable holding the signing key as hex (default {DEFAULT_KEY_ENV})")
     p.add_argument("--flush-s", type=float, default=FLUSH_PERIOD_S, help="flush period, s (default 0.5)")
+    p.add_argument("--nice", type=int, default=NICE, metavar="N",
+                   help=f"raise the process's niceness by N (default {NICE}): the recorder is a sink and "
+                        "should yield the CPU to the paced plant and controller loops; 0 keeps it")
     return p
 
 
@@ -469,6 +477,10 @@ def main(argv: list[str] | None = None) -> int:
         return fail(str(e))
     if not args.flush_s > 0:
         return fail(f"--flush-s must be > 0, got {args.flush_s}")
+    if args.nice < 0:
+        return fail(f"--nice must be >= 0 (the recorder never takes priority), got {args.nice}")
+    if args.nice:
+        os.nice(args.nice)
     key = None
     if os.environ.get(args.key_env):
         try:
@@ -492,7 +504,10 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
-    recorder = Recorder(rrd, tlog, key=key, recording_id=args.prefix)
+    try:
+        recorder = Recorder(rrd, tlog, key=key, recording_id=args.prefix)
+    except (OSError, RuntimeError, ValueError) as e:
+        return fail(f"cannot create the recording files ({rrd}, {tlog}): {e}")
     skip = len(keys.prefix) + 1
     started = time.monotonic()
     try:

@@ -86,7 +86,7 @@ class Run:
             "control": self.control,
             **m,
             "trajectory_digest": trajectory_digest(self.p),
-            "samples": int(len(self.t_ns)),
+            "samples": len(self.t_ns),
             "duration_s": float((self.t_ns[-1] - self.t_ns[0]) * 1e-9),
             "latency_ms": ({"p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99)),
                             "max": float(lat.max())} if lat.size else None),

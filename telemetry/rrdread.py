@@ -76,6 +76,11 @@ def _index(rb: pa.RecordBatch, name: str) -> np.ndarray:
 
 def _rows(col: pa.Array) -> list:
     """A list-typed component column as one numpy array (or list of str) per row."""
+    if pa.types.is_list(col.type) and pa.types.is_floating(col.type.value_type) and col.null_count == 0:
+        # the common case (Scalars): one flat buffer split at the row offsets, no per-value Python
+        flat = col.flatten().to_numpy(zero_copy_only=False).astype(np.float64)
+        offsets = col.offsets.to_numpy()
+        return np.split(flat, offsets[1:-1] - offsets[0])
     out = []
     for row in col.to_pylist():
         if row is None:

@@ -14,7 +14,7 @@ Entity tree (mirrors the physical one)::
     link/<component>/<field>   Scalars: link statistics records (sent, received, rejected, latency_ms)
     link/heartbeat/<component>/state          Scalars: HEARTBEAT system_status (MAV_STATE)
     link/step/<field>          Scalars: lockstep step markers
-    link/recorder/<key>        Scalars per flush: frames seen, accepted, rejected on that key
+    link/recorder/<key>        Scalars per flush: frames seen, decoded, rejected, lost (MAVLink seq gaps)
     events                     TextLog: records of kind "event", state changes, rejections
     run_info                   static: the run_info record (AnyValues + full JSON)
     telemetry/<name>/<field>   Scalars: records of any other kind

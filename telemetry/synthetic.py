@@ -13,8 +13,18 @@ import numpy as np
 
 from link import records
 from link.messages import Encoder
-from link.samples import (CONTROLLER, PLANT, AttitudeSample, DgpsSample, FinCommand, FinMode, Heartbeat,
-                          ImuSample, State, TruthSample)
+from link.samples import (
+    CONTROLLER,
+    PLANT,
+    AttitudeSample,
+    DgpsSample,
+    FinCommand,
+    FinMode,
+    Heartbeat,
+    ImuSample,
+    State,
+    TruthSample,
+)
 from link.signing import SigningKey
 
 #: Full rates of the bench, Hz (DESIGN.md): stream -> rate.
@@ -68,7 +78,7 @@ def make_traffic(duration_s: float = 1.0, *, key: SigningKey, n_links: int = 40,
     tr.payloads.append(("heartbeat/plant", plant.encode(Heartbeat(0, "plant", State.ACTIVE)), 0))
     tr.payloads.append(("telemetry/events", records.encode_event(0, "plant", "run started"), 0))
     phase = rng.uniform(0, 2 * np.pi, 3)
-    n_ms = int(round(duration_s * 1000))
+    n_ms = round(duration_s * 1000)
     for ms in range(n_ms + 1):
         t_ns = ms * 1_000_000
         t = ms * 1e-3

@@ -18,6 +18,7 @@ import os
 import struct
 from collections import Counter
 from pathlib import Path
+from typing import Self
 
 _STAMP = struct.Struct(">Q")
 
@@ -37,7 +38,7 @@ class TlogWriter:
 
     def __init__(self, path: str | os.PathLike):
         self.path = Path(path)
-        self._f = open(self.path, "wb")
+        self._f = open(self.path, "wb")  # noqa: SIM115 - held open across flushes, closed by close()
         self.frames = 0
         self.bytes = 0
 
@@ -62,7 +63,7 @@ class TlogWriter:
     def closed(self) -> bool:
         return self._f.closed
 
-    def __enter__(self) -> TlogWriter:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -46,8 +46,10 @@ def run(args) -> dict:
                           groups=gains.group_names)
     tick_ns = int(round(1e9 / cfg.design.controller_rate_hz))
     opt = ControllerLinkOptions(mode=cfg.link.mode, down=down, tick_ns=tick_ns,
+                                phase_ns=int(round(cfg.link.controller_phase_us * 1e3)),
                                 peer_timeout_s=cfg.link.peer_timeout_s, meet_timeout_s=cfg.link.meet_timeout_s,
                                 epoch_ns=args.epoch_ns, spin_us=cfg.link.realtime_spin_us,
+                                realtime_priority=max(cfg.link.realtime_priority - 1, 0) if cfg.link.realtime_priority else 0,
                                 seed=cfg.scenario.seed if args.seed is None else args.seed)
     connect = args.zenoh_connect or [DEFAULT_ENDPOINT]
     with session("peer", listen=args.zenoh_listen or [], connect=connect) as z:

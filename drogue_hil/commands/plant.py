@@ -51,6 +51,7 @@ def run(args) -> dict:
     opt = PlantLinkOptions(mode=cfg.link.mode, up=up, down=down, peer_timeout_s=cfg.link.peer_timeout_s,
                            meet_timeout_s=cfg.link.meet_timeout_s, wait_for_recorder=args.wait_recorder,
                            spin_us=cfg.link.realtime_spin_us, seed=s.seed,
+                           realtime_priority=cfg.link.realtime_priority,
                            run_info={"scenario": cfg.meta.name, "seed": s.seed, "source": cfg.source,
                                      "duration_s": side.end_ns * 1e-9, "segments": s.model.n})
     with session("peer", listen=listen, connect=args.zenoh_connect or []) as z:

@@ -1,0 +1,249 @@
+"""Recorder in process: synthetic run traffic in, the .rrd and .tlog read back and compared."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from link import records
+from link.messages import Encoder
+from link.samples import CONTROLLER, PLANT, FinCommand, ImuSample
+from link.signing import SigningKey
+from telemetry.recorder import Recorder
+from telemetry.rrdread import read_recording
+from telemetry.synthetic import make_traffic
+from telemetry.tlog import count_by_type, read_tlog
+
+RERUN = Path(sys.executable).with_name("rerun")
+RECV0 = 5_000_000_000  # receive stamps: monotonic ns, offset from the sample time
+WALL = 1_700_000_000_000_000_000  # wall_offset_ns: puts receive_time on a fixed Unix epoch
+
+MAV_KEYS = {"sensors/imu": "HIGHRES_IMU", "sensors/attitude": "ATTITUDE_QUATERNION", "sensors/dgps": "GPS_RTK",
+            "truth/state": "HIL_STATE_QUATERNION", "cmd/fins": "HIL_ACTUATOR_CONTROLS",
+            "heartbeat/plant": "HEARTBEAT"}
+
+
+@pytest.fixture(scope="module")
+def key():
+    return SigningKey.generate()
+
+
+@pytest.fixture(scope="module")
+def traffic(key):
+    return make_traffic(0.5, key=key, n_links=40)
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory, key, traffic):
+    d = tmp_path_factory.mktemp("rec")
+    rec = Recorder(d / "run.rrd", d / "run.tlog", key=key, wall_offset_ns=WALL)
+    for i, (k, payload, t_ns) in enumerate(traffic.payloads):
+        rec.on_payload(k, payload, RECV0 + t_ns + i)
+        if i % 200 == 199:
+            rec.flush()  # several flushes: an entity spread over several chunks
+    rec.close()
+    return d, rec, read_recording(d / "run.rrd")
+
+
+def test_every_fed_signal_comes_back_with_its_times_and_values(traffic, recorded):
+    _, _, r = recorded
+    for path, (t_ns, values) in traffic.fed.items():
+        ent = r.entities.get(path)
+        assert ent is not None, f"entity {path} missing"
+        assert len(ent) == len(t_ns), path
+        np.testing.assert_array_equal(ent.t_ns, t_ns, err_msg=path)
+        if path == "/world/hose":
+            strips = np.asarray([row.reshape(-1, 3) for row in ent.components["LineStrips3D:strips"]])
+            np.testing.assert_array_equal(strips, values.reshape(strips.shape).astype(np.float32))
+            continue
+        got = ent.scalars()
+        if path.startswith(("/plant/", "/controller/x_hat", "/link/")):
+            np.testing.assert_array_equal(got, values, err_msg=path)  # records: float64 end to end
+        else:  # decoded MAVLink: what the wire carries (float32, mm) is what was fed
+            np.testing.assert_array_equal(got, values.astype(got.dtype), err_msg=path)
+
+
+def test_receive_time_is_the_receive_stamp_plus_the_wall_offset(traffic, recorded):
+    _, _, r = recorded
+    stamps = [RECV0 + t + i for i, (k, _, t) in enumerate(traffic.payloads) if k == "telemetry/plant"]
+    np.testing.assert_array_equal(r.entities["/plant/p_TD_T"].recv_ns, np.asarray(stamps) + WALL)
+
+
+def test_entity_tree_scene_and_run_info(traffic, recorded):
+    _, _, r = recorded
+    n_plant = traffic.counts["telemetry/plant"]
+    drogue = r.entities["/world/drogue"]
+    assert len(drogue) == n_plant and len(r.entities["/world/receiver"]) == n_plant
+    p = traffic.fed["/plant/p_TD_T"][1]
+    t = np.asarray(drogue.components["Transform3D:translation"])
+    np.testing.assert_array_equal(t, p.astype(np.float32))
+    q_wxyz = r.entities["/plant/q_TD"].scalars()
+    q_xyzw = np.asarray(drogue.components["Transform3D:quaternion"])
+    np.testing.assert_array_equal(q_xyzw, q_wxyz[:, [1, 2, 3, 0]].astype(np.float32))
+    for static in ("/world", "/world/tanker", "/world/drogue/canopy", "/world/receiver/nose", "/run_info"):
+        assert static in r.static, static
+    # tanker axes: X forward, Y right, Z down (rerun's ViewDir codes Forward 5, Right 3, Down 2)
+    assert r.static["/world"]["ViewCoordinates:xyz"] == [[5, 3, 2]]
+    info = r.run_info()
+    assert info["meta"] == traffic.run_info["meta"]
+    assert info["fields"]["reference_position_m"] == list(traffic.run_info["reference_position_m"])
+    assert len(r.entities["/link/heartbeat/plant/state"]) == 2
+    assert len(r.entities["/controller/fins/mode"]) == traffic.counts["cmd/fins"]
+
+
+def test_events_carry_record_events_and_heartbeat_state_changes(recorded):
+    _, _, r = recorded
+    ev = r.entities["/events"]
+    texts = [x[0] for x in ev.components["TextLog:text"]]
+    levels = [x[0] for x in ev.components["TextLog:level"]]
+    assert "[controller] failsafe entered" in texts
+    assert levels[texts.index("[controller] failsafe entered")] == "WARN"
+    assert "[plant] run started" in texts
+    assert any("ACTIVE -> POWEROFF" in x for x in texts)
+
+
+def test_stats_count_every_payload(traffic, recorded):
+    _, rec, _ = recorded
+    s = rec.stats()
+    for k, n in traffic.counts.items():
+        assert s["keys"][k]["frames"] == n and s["keys"][k]["decoded"] == n and s["keys"][k]["rejected"] == 0, k
+    assert s["plant_poweroff_seen"]
+    assert s["samples_per_s"] > 0 and s["flushes"] >= 2
+
+
+def test_rrd_verify_passes(recorded):
+    d, _, _ = recorded
+    assert RERUN.exists(), "the rerun CLI is expected beside the interpreter"
+    out = subprocess.run([str(RERUN), "rrd", "verify", str(d / "run.rrd")], capture_output=True, text=True,
+                         timeout=60, check=False)
+    assert out.returncode == 0, out.stderr + out.stdout
+
+
+def test_blueprint_is_in_the_file(recorded):
+    from rerun.chunk import RrdReader
+
+    d, _, _ = recorded
+    assert len(RrdReader(d / "run.rrd").blueprints()) == 1
+
+
+def test_tlog_parses_with_pymavlink_and_counts_match(traffic, recorded):
+    d, _, _ = recorded
+    counts = count_by_type(d / "run.tlog")
+    expected = {}
+    for k, name in MAV_KEYS.items():
+        expected[name] = expected.get(name, 0) + traffic.counts[k]
+    assert dict(counts) == expected
+    msgs = read_tlog(d / "run.tlog")
+    fins = [m for m in msgs if m.get_type() == "HIL_ACTUATOR_CONTROLS"]
+    # the frames are stored as they were on the wire: signed (incompat flag bit 0, 13-byte signature)
+    assert fins and all(m.get_msgbuf()[2] & 1 and len(m.get_msgbuf()) == 12 + m.get_msgbuf()[1] + 13 for m in fins)
+    # tlog stamps: the receive stamp on the Unix clock, microseconds
+    first_imu = next(i for i, (k, _, _) in enumerate(traffic.payloads) if k == "sensors/imu")
+    imu = next(m for m in msgs if m.get_type() == "HIGHRES_IMU")
+    t_us = (RECV0 + traffic.payloads[first_imu][2] + first_imu + WALL) // 1000
+    assert imu._timestamp == pytest.approx(t_us * 1e-6, abs=1e-6)
+
+
+def test_malformed_payloads_are_counted_and_dropped(tmp_path, key):
+    enc = Encoder(PLANT)
+    good = enc.encode(ImuSample(1_000_000, (0.0, 0.0, -9.8), (0.0, 0.0, 0.0)))
+    bad_crc = bytearray(good)
+    bad_crc[-1] ^= 0xFF
+    forged = Encoder(CONTROLLER, key=SigningKey.generate()).encode(FinCommand(1_000_000, 0.1, 0.1))
+    junk = [("sensors/imu", b""), ("sensors/imu", b"\xfd\x01"), ("sensors/imu", bytes(bad_crc)),
+            ("sensors/imu", good + good), ("cmd/fins", forged), ("cmd/fins", good),
+            ("telemetry/plant", b"DHR1\xff\xff\xff\xff"), ("telemetry/plant", b"not a record"),
+            ("telemetry/plant", records.encode("plant", 0, {"p_TD_T": [1.0, 2.0, 3.0]})[:-3]),
+            ("no/such/key", b"x"), ("heartbeat/plant", b"\x00" * 30)]
+    with Recorder(tmp_path / "r.rrd", tmp_path / "r.tlog", key=key, wall_offset_ns=0) as rec:
+        for i, (k, p) in enumerate(junk):
+            rec.on_payload(k, p, 1000 + i)
+        rec.on_payload("sensors/imu", good, 2000)
+        rec.flush()
+        s = rec.stats()
+    assert s["rejected"] == len(junk) and s["decoded"] == 1
+    imu = s["keys"]["sensors/imu"]["decoder"]
+    assert (imu["not_mavlink2"], imu["truncated"], imu["bad_crc"], imu["bad_length"], imu["accepted"]) == (1, 1, 1, 1, 1)
+    fins = s["keys"]["cmd/fins"]["decoder"]
+    assert fins["bad_signature"] == 1 and fins["unexpected_msgid"] == 1
+    assert s["keys"]["telemetry/plant"]["reasons"] == {"malformed_record": 3}
+    assert s["keys"]["no/such/key"]["reasons"] == {"unknown_key": 1}
+    r = read_recording(tmp_path / "r.rrd")
+    assert len(r.entities["/sensors/imu/f_D"]) == 1 and "/plant/p_TD_T" not in r.entities
+    texts = " ".join(x[0] for x in r.entities["/events"].components["TextLog:text"])
+    assert "rejected on sensors/imu" in texts and "bad_signature" in texts
+    # the forged (but well-formed) fin frame is kept in the .tlog as seen on the wire; the corrupt ones are not
+    assert dict(count_by_type(tmp_path / "r.tlog")) == {"HIGHRES_IMU": 1, "HIL_ACTUATOR_CONTROLS": 1}
+
+
+def test_without_a_key_fins_are_counted_not_decoded(tmp_path, key):
+    cmd = Encoder(CONTROLLER, key=key).encode(FinCommand(10_000_000, 0.05, -0.05))
+    with Recorder(tmp_path / "r.rrd", tmp_path / "r.tlog", key=None) as rec:
+        for i in range(3):
+            rec.on_payload("cmd/fins", cmd, 100 + i)
+    s = rec.stats()
+    assert s["keys"]["cmd/fins"]["undecoded"] == 3 and s["keys"]["cmd/fins"]["decoded"] == 0
+    r = read_recording(tmp_path / "r.rrd")
+    assert not any(e.startswith("/controller/fins") for e in r.entities)
+    texts = [x[0] for x in r.entities["/events"].components["TextLog:text"]]
+    assert sum("no signing key" in t for t in texts) == 1
+    assert count_by_type(tmp_path / "r.tlog")["HIL_ACTUATOR_CONTROLS"] == 3
+
+
+def test_field_shape_change_and_unknown_record_kinds_are_logged(tmp_path):
+    with Recorder(tmp_path / "r.rrd", None, key=None, wall_offset_ns=0) as rec:
+        rec.on_payload("telemetry/plant", records.encode("plant", 0, {"tension_N": [1.0, 2.0]}), 1)
+        rec.on_payload("telemetry/plant", records.encode("plant", 10, {"tension_N": [1.0, 2.0, 3.0]}), 2)
+        rec.on_payload("telemetry/fc/estimate", records.encode("estimate", 5, {"b": [[1.0, 2.0], [3.0, 4.0]]}), 3)
+    r = read_recording(tmp_path / "r.rrd")
+    rows = r.entities["/plant/tension_N"].components["Scalars:scalars"]
+    assert [list(x) for x in rows] == [[1.0, 2.0], [1.0, 2.0, 3.0]]
+    np.testing.assert_array_equal(r.entities["/telemetry/fc/estimate/b"].scalars(), [[1.0, 2.0, 3.0, 4.0]])
+
+
+def test_on_payload_is_thread_safe(tmp_path):
+    import threading
+
+    p = records.encode("controller", 0, {"mode": 0.0})
+    with Recorder(tmp_path / "r.rrd", None, key=None) as rec:
+        threads = [threading.Thread(target=lambda: [rec.on_payload("telemetry/controller", p, i) for i in range(500)])
+                   for _ in range(4)]
+        for t in threads:
+            t.start()
+        for _ in range(5):
+            rec.flush()
+        for t in threads:
+            t.join()
+    assert rec.stats()["keys"]["telemetry/controller"]["decoded"] == 2000
+    assert len(read_recording(tmp_path / "r.rrd").entities["/controller/mode"]) == 2000
+
+
+def test_a_file_is_readable_while_the_recorder_still_runs(tmp_path, key):
+    tr = make_traffic(0.1, key=key)
+    rec = Recorder(tmp_path / "r.rrd", tmp_path / "r.tlog", key=key)
+    try:
+        for k, p, t in tr.payloads:
+            rec.on_payload(k, p, t)
+        rec.flush()
+        # no footer yet (as after a crash): the chunks flushed so far are readable
+        r = read_recording(tmp_path / "r.rrd")
+        assert len(r.entities["/plant/p_TD_T"]) == tr.counts["telemetry/plant"]
+    finally:
+        rec.close()
+
+
+def test_sequence_gaps_show_as_lost_frames_per_key(tmp_path):
+    enc = Encoder(PLANT)
+    frames = [enc.encode(ImuSample(i * 5_000_000, (0.0, 0.0, -9.8), (0.0, 0.0, 0.0))) for i in range(6)]
+    with Recorder(tmp_path / "r.rrd", None, key=None) as rec:
+        for i, f in enumerate(frames):
+            if i not in (2, 3):  # two frames lost on the way
+                rec.on_payload("sensors/imu", f, i)
+    r = read_recording(tmp_path / "r.rrd")
+    frames_seen, decoded, rejected, lost = r.entities["/link/recorder/sensors/imu"].scalars()[-1]
+    assert (frames_seen, decoded, rejected, lost) == (4, 4, 0, 2)
+    assert rec.stats()["keys"]["sensors/imu"]["decoder"]["lost"] == 2
