@@ -119,6 +119,8 @@ class Launcher:
             plant += ["--zenoh-listen", ep]
         if o.record:
             plant.append("--wait-recorder")
+        if not o.control:
+            plant.append("--no-control")
         ctrl = _cli() + ["controller", *self._common(), "--json", "--report", str(self.out / "controller.json"),
                          "--zenoh-connect", self.endpoint]
         if not o.control:
@@ -140,6 +142,9 @@ class Launcher:
                 c.proc = subprocess.Popen(c.argv, stdout=subprocess.DEVNULL, stderr=log, env=env,
                                           preexec_fn=_die_with_parent)
             c.started = time.monotonic()
+        # who is running, for operators and for tests that kill one of them
+        (self.out / "processes.json").write_text(json.dumps(
+            {n: {"pid": c.proc.pid, "argv": c.argv} for n, c in self.children.items()}, indent=1))
 
     def _stop(self, c: Child, grace_s: float) -> None:
         if c.proc is None or c.proc.poll() is not None:

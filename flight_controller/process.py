@@ -65,12 +65,13 @@ class ControllerProcess:
         self.opt = options
         self.enc = Encoder(CONTROLLER, key=signing_key)
         realtime = options.mode == "realtime"
-        self.pub_cmd = ImpairedPublisher(Publisher(session, keys.fins), options.down if realtime else NONE,
-                                         (options.seed, 21))
-        self.pub_hb = Publisher(session, keys.heartbeat(CONTROLLER.name))
-        self.pub_rec = Publisher(session, keys.telemetry("controller"))
+        block = not realtime  # telemetry as in plant.process; commands are never dropped by Zenoh
+        self.pub_cmd = ImpairedPublisher(Publisher(session, keys.fins, block=True),
+                                         options.down if realtime else NONE, (options.seed, 21))
+        self.pub_hb = Publisher(session, keys.heartbeat(CONTROLLER.name), block=True)
+        self.pub_rec = Publisher(session, keys.telemetry("controller"), block=block)
         self.pub_events = Publisher(session, keys.telemetry("events"), block=True)
-        self.pub_link = Publisher(session, keys.telemetry("link/controller"))
+        self.pub_link = Publisher(session, keys.telemetry("link/controller"), block=block)
         self.sub_sensors = Subscriber(session, keys.sensors_all, fifo=100_000)
         self.sub_step = Subscriber(session, keys.step, fifo=100_000)
         self.sub_hb = Subscriber(session, keys.heartbeat("plant"), fifo=1000)

@@ -71,6 +71,14 @@ class PlantLinkOptions:
     run_info: dict = field(default_factory=dict)
 
 
+def log_line(text: str) -> None:
+    """A line on stderr (the process log when launched by ``drogue-hil run``)."""
+    import sys
+
+    sys.stderr.write(f"plant: {text}\n")
+    sys.stderr.flush()
+
+
 @contextlib.contextmanager
 def quiet_gc():
     """No cyclic garbage collection inside a realtime loop: a full collection stalls it for
@@ -112,19 +120,24 @@ class PlantProcess:
         self.opt = options
         self.enc = Encoder(PLANT)
         realtime = options.mode == "realtime"
+        # Control traffic (sensor frames, commands) is never dropped by Zenoh: lockstep counts every
+        # frame of a step, and realtime losses must be the injected ones only. A full queue means
+        # a peer that stopped reading; the link then closes. Telemetry in realtime is dropped
+        # rather than let a slow recorder hold up the loop.
+        block = not realtime
         seeds = {Stream.IMU: 11, Stream.ATTITUDE: 12, Stream.DGPS: 13}
         self.pubs = {}
         for st in _SENSOR_STREAMS:
-            pub = Publisher(session, keys.of(st.value))
+            pub = Publisher(session, keys.of(st.value), block=True)
             # one wall-time channel per stream, each seeded from the run seed and the stream
             self.pubs[st] = ImpairedPublisher(pub, options.up if realtime else NONE, (options.seed, seeds[st]))
-        self.pub_truth = Publisher(session, keys.truth)
+        self.pub_truth = Publisher(session, keys.truth, block=block)
         self.pub_step = Publisher(session, keys.step, block=True)
-        self.pub_hb = Publisher(session, keys.heartbeat(PLANT.name))
-        self.pub_rec = Publisher(session, keys.telemetry("plant"))
+        self.pub_hb = Publisher(session, keys.heartbeat(PLANT.name), block=True)
+        self.pub_rec = Publisher(session, keys.telemetry("plant"), block=block)
         self.pub_events = Publisher(session, keys.telemetry("events"), block=True)
         self.pub_info = Publisher(session, keys.telemetry("run_info"), block=True)
-        self.pub_link = Publisher(session, keys.telemetry("link/plant"))
+        self.pub_link = Publisher(session, keys.telemetry("link/plant"), block=block)
         self.sub_cmd = Subscriber(session, keys.fins, fifo=10_000)
         self.sub_hb = Subscriber(session, keys.heartbeat("controller"), ring=4)
         self.dec_cmd = Decoder(Stream.FINS, key=signing_key)
@@ -224,6 +237,8 @@ class PlantProcess:
     def run(self) -> dict:
         t0 = time.perf_counter()
         self.meet()
+        log_line(f"met the controller{' and the recorder' if self.opt.wait_for_recorder else ''}: "
+                 f"running {self.side.end_ns * 1e-9:g} s ({self.opt.mode})")
         loop_t0 = time.perf_counter()
         if self.opt.mode == "lockstep":
             self._lockstep()
@@ -342,7 +357,8 @@ class PlantProcess:
                               "lost_injected": side.up.stats.lost + up_lost_wall,
                               "published": self.frames_sent},
             "up_injected": side.up.stats.as_dict() if self.opt.mode == "lockstep"
-            else {k: sum(p.stats.as_dict()[k] for p in self.pubs.values()) for k in ("sent", "lost", "duplicated", "reordered")},
+            else {k: sum(p.stats.as_dict()[k] for p in self.pubs.values())
+                  for k in ("sent", "delivered", "lost", "duplicated", "reordered", "in_flight")},
             "down_injected": side.down.stats.as_dict(),
             "command_latency_ms": pct(self.command_latency_ns),
             "command_applied_ms": pct(self.applied_after_ns),

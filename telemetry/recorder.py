@@ -24,6 +24,7 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # a recorder never needs BLAS threads on a shared machine
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import signal
@@ -145,6 +146,11 @@ class Recorder:
         if blueprint:
             self._rec.send_blueprint(default_blueprint())
         scene.log_static_scene(self._rec)
+        # receive_time is monotonic + this offset; a reader needs the raw monotonic stamp to compare
+        # it with the plant's epoch_monotonic_ns (one-way latency), so the offset goes into the file
+        self._rec.log(scene.RECORDER_INFO, rr.AnyValues(recorder_json=json.dumps(
+            {"wall_offset_ns": self.wall_offset_ns, "receive_clock": "CLOCK_MONOTONIC + wall_offset_ns"})),
+            static=True)
         self._tlog = TlogWriter(tlog_path) if tlog_path is not None else None
         if key is None:
             self._say_once("no-key", "warning", "recorder: no signing key given: fin commands (cmd/fins) are "
@@ -440,6 +446,29 @@ MAX_WAIT_AFTER_POWEROFF_S = 5.0
 NICE = 10
 
 
+@contextlib.contextmanager
+def _session_when_up(mode: str, listen: list[str], connect: list[str], timeout_s: float, stop: threading.Event):
+    """A Zenoh session, opened as soon as ``connect`` answers (a client fails at once while its
+    peer is not listening yet; a peer retries by itself). Yields None if ``stop`` is set first."""
+    from link.transport import TransportError, open_session
+
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            s = open_session(mode, listen=listen, connect=connect)
+            break
+        except TransportError:
+            if mode != "client" or time.monotonic() > deadline:
+                raise
+            if stop.wait(0.1):
+                yield None
+                return
+    try:
+        yield s
+    finally:
+        s.close()
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="drogue-hil record",
                                 description="Record every message of a run into Rerun (.rrd) and MAVLink (.tlog).")
@@ -447,11 +476,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT", required=True,
                    help="Zenoh endpoint to connect to (repeatable), e.g. tcp/127.0.0.1:7447")
     p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
-                   help="Zenoh endpoint to listen on (default: none)")
+                   help="Zenoh endpoint to listen on (default: none; implies --zenoh-mode peer)")
+    p.add_argument("--zenoh-mode", choices=("client", "peer"), default=None,
+                   help="Zenoh session mode (default: client, or peer with --listen). A client has the "
+                        "peer it connects to route every other peer's traffic to it; a peer without gossip "
+                        "hears only the peer it connects to (in a run: the plant, not the controller)")
     p.add_argument("--out", required=True, type=Path, help="output folder: run.rrd, run.tlog, recorder.json")
     p.add_argument("--rrd", type=Path, help="Rerun file (default OUT/run.rrd)")
     p.add_argument("--tlog", type=Path, help="MAVLink log (default OUT/run.tlog)")
     p.add_argument("--stats", type=Path, help="statistics JSON (default OUT/recorder.json)")
+    p.add_argument("--connect-timeout-s", type=float, default=60.0, metavar="S",
+                   help="how long a client keeps trying to reach --connect (default 60)")
     p.add_argument("--key-env", default=DEFAULT_KEY_ENV, metavar="VAR",
                    help=f"environment variable holding the signing key as hex (default {DEFAULT_KEY_ENV})")
     p.add_argument("--flush-s", type=float, default=FLUSH_PERIOD_S, help="flush period, s (default 0.5)")
@@ -465,7 +500,7 @@ def main(argv: list[str] | None = None) -> int:
     """The recorder process; stops on SIGTERM/SIGINT or after the plant's POWEROFF heartbeat and 1 s of quiet."""
     args = build_parser().parse_args(argv)
     from link.keys import KeyExprError, Keys
-    from link.transport import Subscriber, TransportError, session
+    from link.transport import Subscriber, TransportError
 
     def fail(msg: str) -> int:
         print(f"drogue-hil record: {msg}", file=sys.stderr)
@@ -477,6 +512,9 @@ def main(argv: list[str] | None = None) -> int:
         return fail(str(e))
     if not args.flush_s > 0:
         return fail(f"--flush-s must be > 0, got {args.flush_s}")
+    zmode = args.zenoh_mode or ("peer" if args.listen else "client")
+    if zmode == "client" and args.listen:
+        return fail("--listen needs --zenoh-mode peer (a Zenoh client listens nowhere)")
     if args.nice < 0:
         return fail(f"--nice must be >= 0 (the recorder never takes priority), got {args.nice}")
     if args.nice:
@@ -511,7 +549,10 @@ def main(argv: list[str] | None = None) -> int:
     skip = len(keys.prefix) + 1
     started = time.monotonic()
     try:
-        with session("peer", listen=args.listen, connect=args.connect) as s:
+        with _session_when_up(zmode, args.listen, args.connect, args.connect_timeout_s, stop) as s:
+            if s is None:  # stopped while the plant was not up yet
+                recorder.close()
+                return fail(f"stopped by {reason['why']} before {args.connect} was reachable")
             sub = Subscriber(s, keys.everything,
                              callback=lambda r: recorder.on_payload(r.key[skip:], r.payload, r.receive_ns))
             print(f"drogue-hil record: recording {keys.everything} into {rrd}", file=sys.stderr, flush=True)

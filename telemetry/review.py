@@ -22,10 +22,58 @@ from pathlib import Path
 import numpy as np
 
 from drogue_hil.metrics import deviation_metrics, trajectory_digest
+from link.samples import FinMode
 
 from .rrdread import Recording, RecordingError, read_recording
 
-_WANTED = ["/plant/p_TD_T", "/plant/fin_rad", "/plant/fin_cmd_rad", "/link/**", "/events"]
+#: Per-frame one-way latency (realtime): one entity per stream whose rows carry the frame's own t_ns.
+_LATENCY_ENTITIES = {"imu": "/sensors/imu/f_D", "attitude": "/sensors/attitude/q_TD",
+                     "dgps": "/sensors/dgps/p_TD_T", "fins": "/controller/fins/mode"}
+_FIN_MODE = "/controller/fins/mode"
+_WANTED = ["/plant/p_TD_T", "/plant/fin_rad", "/plant/fin_cmd_rad", "/link/*/latency_ms", "/events",
+           *_LATENCY_ENTITIES.values()]
+
+
+def _pct(v_ms: np.ndarray) -> dict | None:
+    """p50/p99/max of the finite values (ms), or None if there are none."""
+    v = v_ms[np.isfinite(v_ms)]
+    if not v.size:
+        return None
+    p50, p99 = np.percentile(v, [50, 99])
+    return {"p50": float(p50), "p99": float(p99), "max": float(v.max()), "n": int(v.size)}
+
+
+def _fmt_pct(d: dict | None) -> str:
+    return "-" if d is None else "{p50:.2f} / {p99:.2f} / {max:.2f}".format(**d)
+
+
+def control_from_fin_modes(modes: np.ndarray | None) -> bool | None:
+    """Controlled or not, from the modes of the fin commands on the wire (:class:`FinMode`).
+
+    ACTIVE in any command: controlled; every command PASSIVE (fail-safe ones aside): uncontrolled;
+    no commands, or fail-safe only: None (cannot tell).
+    """
+    if modes is None:
+        return None
+    m = modes[np.isfinite(modes)].astype(int)
+    m = m[m != FinMode.FAILSAFE]
+    if not m.size:
+        return None
+    return bool(np.any(m == FinMode.ACTIVE))
+
+
+def _sidecar_summary(rrd: Path) -> dict | None:
+    """The run summary (``summary.json``) beside the recording, if it is this recording's."""
+    f = rrd.parent / "summary.json"
+    try:
+        s = json.loads(f.read_text())
+    except (OSError, ValueError):
+        return None
+    rec = (s.get("recording") or {}).get("rrd") if isinstance(s, dict) else None
+    try:
+        return s if rec is not None and Path(rec).resolve() == rrd.resolve() else None
+    except OSError:
+        return None
 
 
 class Run:
@@ -55,8 +103,12 @@ class Run:
             raise RecordingError(f"{rec.path}: plant/p_TD_T rows have {self.p.shape[1]} values, expected 3")
         self.fin = self._series(rec, "/plant/fin_rad")
         self.fin_cmd = self._series(rec, "/plant/fin_cmd_rad")
-        self.latency = {e.split("/")[2]: ent.scalars()[:, 0] for e, ent in rec.entities.items()
-                        if e.startswith("/link/") and e.endswith("/latency_ms") and len(ent)}
+        modes = rec.entities.get(_FIN_MODE)
+        self.fin_modes = modes.scalars()[:, 0] if modes is not None and len(modes) else None
+        self.summary = _sidecar_summary(self.path)
+        self.notes: list[str] = []
+        self.control = self._control()
+        self.latency = self._latency(rec)
         ev = rec.entities.get("/events")
         self.events = [] if ev is None else [(int(t), lv[0], tx[0]) for t, lv, tx in
                                              zip(ev.t_ns, ev.components["TextLog:level"], ev.components["TextLog:text"])]
@@ -67,8 +119,53 @@ class Run:
         return None if e is None or not len(e) else (e.t_ns * 1e-9, e.scalars())
 
     @property
-    def control(self):
-        return self.meta.get("control")
+    def mode(self) -> str | None:
+        return self.meta.get("mode")
+
+    def _control(self) -> bool | None:
+        """The fin command modes on the wire decide; run_info's ``control`` is the fallback."""
+        declared = self.meta.get("control")
+        declared = declared if isinstance(declared, bool) else None
+        seen = control_from_fin_modes(self.fin_modes)
+        if seen is not None and declared is not None and seen != declared:
+            self.notes.append(f"run_info says control={declared} but the fin commands say control={seen}: "
+                              "going by the fin commands")
+        return seen if seen is not None else declared
+
+    def _latency(self, rec: Recording) -> dict[str, np.ndarray]:
+        """One-way latency (ms) per stream: per frame in realtime, none in lockstep."""
+        if self.mode == "lockstep":
+            note = "lockstep: the bench runs in sim time, so wall-clock latency means nothing; no histogram."
+            link = (self.summary or {}).get("link")
+            if link:
+                note += (" Injected latency (sim time, summary.json) p50 / p99 / max ms: up "
+                         f"{_fmt_pct((link.get('up') or {}).get('latency_ms'))}, down "
+                         f"{_fmt_pct((link.get('down') or {}).get('latency_ms'))}.")
+            self.notes.append(note)
+            return {}
+        epoch, offset = self.meta.get("epoch_monotonic_ns"), rec.wall_offset_ns()
+        if self.mode == "realtime" and isinstance(epoch, int) and offset is not None:
+            out = {}
+            for name, path in _LATENCY_ENTITIES.items():
+                e = rec.entities.get(path)
+                if e is None or not len(e):
+                    continue
+                ok = e.recv_ns >= 0
+                # integer ns to the end: receive (raw monotonic) - bench time 0 - the sample's own time
+                out[name] = ((e.recv_ns[ok] - offset) - epoch - e.t_ns[ok]) * 1e-6
+            self.notes.append("realtime: one-way latency per frame at the recorder, receive - epoch - t_ns "
+                              "(fin commands pass through the plant's Zenoh peer on the way).")
+            return out
+        # no mode or no clock: what the processes' link records reported (newest frame, once a second)
+        out = {}
+        for path, ent in rec.entities.items():
+            if path.startswith("/link/") and path.endswith("/latency_ms") and len(ent):
+                v = ent.scalars()[:, 0]
+                if np.isfinite(v).any():
+                    out[path.split("/")[2]] = v[np.isfinite(v)]
+        if out:
+            self.notes.append("latency as the processes' link records reported it (newest frame per record).")
+        return out
 
     @property
     def label(self) -> str:
@@ -78,20 +175,26 @@ class Run:
     def metrics(self) -> dict:
         t_s = self.t_ns * 1e-9  # as the plant's summary: sample time in ns times 1e-9
         m = deviation_metrics(t_s, self.p, self.reference, self.settling_s, self.capture_radius_m)
-        lat = np.concatenate(list(self.latency.values())) if self.latency else np.zeros(0)
-        return {
+        lat = {k: _pct(v) for k, v in sorted(self.latency.items())}
+        out = {
             "file": str(self.path),
             "scenario": self.meta.get("scenario"),
             "seed": self.meta.get("seed"),
+            "mode": self.mode,
             "control": self.control,
             **m,
             "trajectory_digest": trajectory_digest(self.p),
             "samples": len(self.t_ns),
             "duration_s": float((self.t_ns[-1] - self.t_ns[0]) * 1e-9),
-            "latency_ms": ({"p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99)),
-                            "max": float(lat.max())} if lat.size else None),
+            "latency_ms": {k: v for k, v in lat.items() if v is not None} or None,
             "warnings": sum(1 for _, lv, _ in self.events if lv in ("WARN", "ERROR")),
+            "notes": list(self.notes),
         }
+        if self.summary is not None:
+            keys = ("peak_deviation_m", "rms_deviation_m", "final_deviation_m", "within_capture_radius",
+                    "trajectory_digest")
+            out["differs_from_summary"] = [k for k in keys if k in self.summary and self.summary[k] != out[k]]
+        return out
 
 
 # plots --------------------------------------------------------------------------------------------
@@ -152,16 +255,20 @@ def plot_fins(runs: list[Run], path: Path) -> Path | None:
 
 
 def plot_latency(runs: list[Run], path: Path) -> Path | None:
-    """Histogram of the one-way link latency the processes reported."""
-    series = [(f"{r.label} {comp}", v) for r in runs for comp, v in sorted(r.latency.items())]
+    """Histogram of the one-way link latency per stream (finite values only); None if there is none."""
+    series = [(f"{r.label} {name}", v[np.isfinite(v)]) for r in runs for name, v in sorted(r.latency.items())]
+    series = [(n, v) for n, v in series if v.size]
     if not series:
         return None
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 4))
+    hi = max(float(np.percentile(v, 99.5)) for _, v in series)
+    lo = min(float(v.min()) for _, v in series)
+    bins = np.linspace(lo, hi if hi > lo else lo + 1.0, 41)  # one grid for all; the far tail is in the table
     for name, v in series:
-        ax.hist(v, bins=40, alpha=0.55, label=f"{name} (n={len(v)})")
-    ax.set_xlabel("latency (ms)")
-    ax.set_ylabel("count")
+        ax.hist(np.clip(v, bins[0], bins[-1]), bins=bins, alpha=0.55, label=f"{name} (n={len(v)})")
+    ax.set_xlabel("one-way latency (ms; last bin holds everything beyond)")
+    ax.set_ylabel("frames")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
@@ -180,11 +287,18 @@ def _report(metrics: list[dict], plots: dict[str, Path | None], out: Path) -> Pa
             ("RMS y / z (m)", lambda m: "{y:.4f} / {z:.4f}".format(**m["rms_deviation_m"])),
             ("final y / z (m)", lambda m: "{y:+.4f} / {z:+.4f}".format(**m["final_deviation_m"])),
             ("within capture radius", lambda m: f"{m['within_capture_radius']} (Rc {m['capture_radius_m']} m)"),
+            ("mode", lambda m: m["mode"]),
             ("latency p50 / p99 / max (ms)", lambda m: "-" if m["latency_ms"] is None else
-             "{p50:.2f} / {p99:.2f} / {max:.2f}".format(**m["latency_ms"])),
+             "<br>".join(f"{k}: {_fmt_pct(v)}" for k, v in m["latency_ms"].items())),
+            ("differs from summary.json", lambda m: ", ".join(m["differs_from_summary"]) or "nothing"
+             if "differs_from_summary" in m else "-"),
             ("warnings in the event log", lambda m: m["warnings"]),
             ("trajectory digest", lambda m: f"`{m['trajectory_digest']}`")]
     lines += [f"| {name} | " + " | ".join(str(f(m)) for m in metrics) + " |" for name, f in rows]
+    lines.append("")
+    for m in metrics:
+        for n in m["notes"]:
+            lines.append(f"- {Path(m['file']).name}: {n}")
     lines.append("")
     titles = {"displacement": "Displacement (y, z) against time", "fins": "Fin angles",
               "latency": "Link latency"}

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
-from .scene import RECEIVE_TIME, SIM_TIME
+from .scene import RECEIVE_TIME, RECORDER_INFO, SIM_TIME
 
 
 class RecordingError(ValueError):
@@ -67,6 +67,12 @@ class Recording:
         text = self.static.get("/run_info", {}).get("run_info_json")
         return json.loads(text[0]) if text else None
 
+    def wall_offset_ns(self) -> int | None:
+        """What the recorder added to its monotonic receive stamps (``receive_time`` minus
+        ``CLOCK_MONOTONIC``), ns; None for a recording made before it was stored."""
+        text = self.static.get("/" + RECORDER_INFO, {}).get("recorder_json")
+        return int(json.loads(text[0])["wall_offset_ns"]) if text else None
+
 
 def _index(rb: pa.RecordBatch, name: str) -> np.ndarray:
     if name not in rb.schema.names:
@@ -113,7 +119,7 @@ def read_recording(path: str | os.PathLike, entities: list[str] | None = None) -
                 raise RecordingError(f"{path}: no Rerun recording in the file")
             stream = reader.stream()
             if entities is not None:
-                stream = stream.filter(content=list(entities) + ["/run_info"])
+                stream = stream.filter(content=list(entities) + ["/run_info", "/" + RECORDER_INFO])
             chunks = stream.to_chunks()
     except RecordingError:
         raise

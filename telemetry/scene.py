@@ -17,6 +17,7 @@ Entity tree (mirrors the physical one)::
     link/recorder/<key>        Scalars per flush: frames seen, decoded, rejected, lost (MAVLink seq gaps)
     events                     TextLog: records of kind "event", state changes, rejections
     run_info                   static: the run_info record (AnyValues + full JSON)
+    recorder                   static: the recorder's receive clock (JSON: wall_offset_ns)
     telemetry/<name>/<field>   Scalars: records of any other kind
 
 Timelines: ``sim_time`` (duration, the sample's own ``t_ns``) and ``receive_time`` (timestamp: the
@@ -30,6 +31,7 @@ import rerun as rr
 
 SIM_TIME = "sim_time"
 RECEIVE_TIME = "receive_time"
+RECORDER_INFO = "recorder"
 
 #: MAVLink keys (suffix under the run prefix) -> entity base path.
 MAVLINK_ENTITIES = {

@@ -22,7 +22,8 @@ def add_parser(sub) -> None:
     add_link_args(p)
     add_process_args(p, listen_default=True)
     p.add_argument("--wait-recorder", action="store_true", help="do not start before the recorder has subscribed")
-    p.add_argument("--no-control", action="store_true", help=argparse.SUPPRESS)  # the controller's business
+    p.add_argument("--no-control", action="store_true",
+                   help="the run is uncontrolled (recorded in run_info; the controller decides)")
     p.set_defaults(func=run, human=human)
 
 
@@ -31,7 +32,7 @@ def run(args) -> dict:
     from link.impairments import NONE
     from link.keys import Keys
     from link.transport import session
-    from plant.process import PlantLinkOptions, PlantProcess
+    from plant.process import PlantLinkOptions, PlantProcess, log_line
 
     from ..linkconfig import run_profiles, signing_key
     from ..plant_side import PlantSide
@@ -53,10 +54,11 @@ def run(args) -> dict:
                            spin_us=cfg.link.realtime_spin_us, seed=s.seed,
                            realtime_priority=cfg.link.realtime_priority,
                            run_info={"scenario": cfg.meta.name, "seed": s.seed, "source": cfg.source,
+                                     "control": not args.no_control,
                                      "duration_s": side.end_ns * 1e-9, "segments": s.model.n})
     with session("peer", listen=listen, connect=args.zenoh_connect or []) as z:
         proc = PlantProcess(side, z, keys, key, opt)
-        progress(f"listening on {', '.join(listen)}, prefix {keys.prefix}: waiting for the controller")
+        log_line(f"listening on {', '.join(listen)}, prefix {keys.prefix}: waiting for the controller")
         try:
             t0 = time.perf_counter()
             report = proc.run()

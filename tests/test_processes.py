@@ -1,0 +1,240 @@
+"""Plant and controller as separate processes over Zenoh (loopback, free ports, bounded waits).
+
+The central promise: a lockstep run over the wire equals the in-process run of the same scenario
+and seed sample for sample, with and without injected impairments (they are applied in sim time
+by the same code in both). Then the fail-safes: a controller or plant killed with SIGKILL, forged
+commands, and a short realtime run with jitter and loss.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from drogue_hil.config import load_config, resolve_scenario_path
+from drogue_hil.linkconfig import load_profiles
+from drogue_hil.simulation import simulate
+
+RUN_TIMEOUT_S = 180
+
+
+def drogue_hil(*args, timeout=RUN_TIMEOUT_S) -> tuple[int, dict | None, str]:
+    """Run the CLI; return (exit code, the JSON object on stdout or None, stderr)."""
+    p = subprocess.run([sys.executable, "-m", "drogue_hil.cli", *args], capture_output=True, text=True,
+                       timeout=timeout, env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))
+    try:
+        out = json.loads(p.stdout) if p.stdout.strip() else None
+    except ValueError:
+        out = None
+    return p.returncode, out, p.stderr
+
+
+def alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # a zombie is dead for our purpose (its parent has not reaped it yet)
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    except OSError:
+        return False
+
+
+def processes_left(out_dir: Path) -> list[str]:
+    info = json.loads((out_dir / "processes.json").read_text())
+    return [f"{n} (pid {d['pid']})" for n, d in info.items() if alive(d["pid"])]
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return load_config(resolve_scenario_path("combined"))
+
+
+# --- lockstep equals in process --------------------------------------------------------------------
+def test_lockstep_run_equals_simulate_sample_for_sample(tmp_path, cfg):
+    rc, run, err = drogue_hil("run", "combined", "--mode", "lockstep", "--duration", "1.0", "--no-record",
+                              "--out", str(tmp_path), "--json")
+    assert rc == 0, err
+    ref = simulate(cfg, duration_s=1.0)
+    assert run["trajectory_digest"] == ref["trajectory_digest"]
+    assert run["peak_deviation_m"] == ref["peak_deviation_m"]
+    assert run["link"]["up"]["lost"] == 0 and run["link"]["down"]["lost"] == 0
+    # one command per step but the last (the run ends there: nothing waits for it)
+    assert run["link"]["down"]["sent"] == run["link"]["down"]["received"] == 99
+    assert run["rejected_commands"] == 0 and run["failsafe_events"] == 0
+    assert processes_left(tmp_path) == []
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["trajectory_digest"] == run["trajectory_digest"]
+
+
+def test_lockstep_with_impairments_equals_simulate_with_the_same_profile(tmp_path, cfg):
+    """Loss, duplication and reordering, both directions, seeded: still deterministic, and the
+    controller sees exactly what the in-process run's controller sees."""
+    rc, run, err = drogue_hil("run", "combined", "--mode", "lockstep", "--duration", "1.0", "--no-record",
+                              "--link-profile", "lossy", "--latency-ms", "7", "--out", str(tmp_path), "--json")
+    assert rc == 0, err
+    up, down = load_profiles("lossy")
+    import dataclasses
+    up, down = dataclasses.replace(up, latency_ms=7.0), dataclasses.replace(down, latency_ms=7.0)
+    ref = simulate(cfg, duration_s=1.0, up=up, down=down)
+    assert run["trajectory_digest"] == ref["trajectory_digest"]
+    assert ref["trajectory_digest"] != simulate(cfg, duration_s=1.0)["trajectory_digest"]
+    inj_up, inj_down = run["link"]["up"]["injected"], run["link"]["down"]["injected"]
+    assert inj_up["lost"] > 0 and inj_down["lost"] > 0
+    # the wire itself lost nothing: everything the sim-time channel delivered was received
+    assert run["link"]["up"]["received"] == inj_up["delivered"] - inj_up["duplicated"]  # duplicates dropped as stale
+    assert abs(inj_up["latency_ms"]["p50"] - 7.0) < 1e-9
+
+
+# --- fail-safes -------------------------------------------------------------------------------------
+def _start_run(tmp_path: Path, *args) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "drogue_hil.cli", "run", *args, "--out", str(tmp_path), "--json"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))
+
+
+def _wait_running(tmp_path: Path, timeout_s: float = 120.0) -> dict:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        log = tmp_path / "plant.log"
+        if log.exists() and "running" in log.read_text() and (tmp_path / "processes.json").exists():
+            return json.loads((tmp_path / "processes.json").read_text())
+        time.sleep(0.05)
+    raise TimeoutError("the plant never started running")
+
+
+def test_controller_killed_plant_flies_on_in_failsafe(tmp_path):
+    # peer timeout 3 s: the plant declares the controller lost 3 s after its last heartbeat
+    p = _start_run(tmp_path, "wake", "--mode", "realtime", "--duration", "5.0", "--no-record")
+    try:
+        pids = _wait_running(tmp_path)
+        time.sleep(0.8)
+        os.kill(pids["controller"]["pid"], signal.SIGKILL)
+        out, err = p.communicate(timeout=RUN_TIMEOUT_S)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    summary = json.loads(out)
+    assert summary["processes"]["controller"]["exit"] == "killed by SIGKILL"
+    assert summary["duration_s"] == pytest.approx(5.0)  # the run completed
+    assert summary["failsafe"]["plant_events"] >= 1  # the servo fail-safe tripped within 0.1 s
+    assert 2.5 < summary["controller_lost_at_s"] < 5.0  # 3 s after its last 1 Hz heartbeat
+    assert any("controller ended (killed by SIGKILL) before the plant finished" in e for e in summary["events"])
+    assert not summary.get("failed")
+    assert processes_left(tmp_path) == []
+
+
+def test_plant_killed_controller_stops_cleanly(tmp_path):
+    p = _start_run(tmp_path, "wake", "--mode", "realtime", "--duration", "20.0", "--no-record")
+    try:
+        pids = _wait_running(tmp_path)
+        time.sleep(0.5)
+        os.kill(pids["plant"]["pid"], signal.SIGKILL)
+        out, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 1
+    summary = json.loads(out)
+    assert summary["failed"] and "plant" in summary["error"]
+    assert summary["processes"]["plant"]["exit"] == "killed by SIGKILL"
+    assert summary["processes"]["controller"]["exit"] == "exit code 0"  # noticed and stopped by itself
+    ctrl = json.loads((tmp_path / "controller.json").read_text())
+    assert ctrl["plant_lost"] is True
+    assert processes_left(tmp_path) == []
+
+
+# --- security ---------------------------------------------------------------------------------------
+def test_forged_commands_are_rejected_and_never_acted_on(tmp_path, cfg):
+    """An intruder on the run's Zenoh network sends unsigned, wrong-key, replayed and garbage fin
+    commands throughout a lockstep run: all counted, none applied (the trajectory is unchanged)."""
+    from pymavlink.dialects.v20 import common as mav
+
+    from link.keys import Keys
+    from link.messages import Encoder
+    from link.samples import CONTROLLER, FinCommand
+    from link.signing import SigningKey
+    from link.transport import Publisher, Subscriber, free_tcp_endpoint, open_session
+
+    endpoint = free_tcp_endpoint()
+    p = _start_run(tmp_path, "combined", "--mode", "lockstep", "--duration", "1.0", "--no-record",
+                   "--zenoh-listen", endpoint)
+    stop = threading.Event()
+    sent = {"n": 0}
+
+    def intruder():
+        deadline = time.monotonic() + 120
+        log = tmp_path / "plant.log"
+        while not (log.exists() and "listening" in log.read_text()) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        z = open_session("peer", listen=[], connect=[endpoint])
+        try:
+            hb = Subscriber(z, "drogue/*/heartbeat/plant", fifo=100)
+            r = None
+            while r is None and not stop.is_set():
+                r = hb.recv(0.2)
+            if r is None:
+                return
+            keys = Keys(r.key.rsplit("/heartbeat/", 1)[0])
+            genuine = Subscriber(z, keys.fins, fifo=10_000)
+            pub = Publisher(z, keys.fins, block=True)
+            bare = mav.MAVLink(None, srcSystem=CONTROLLER.system_id, srcComponent=CONTROLLER.component_id)
+            wrong = Encoder(CONTROLLER, key=SigningKey.generate())
+            k = 0
+            while not stop.is_set():
+                k += 1
+                cmd = FinCommand(k * 10_000_000, 1.0, -1.0)
+                unsigned = bare.hil_actuator_controls_encode(k * 10_000, [1.0, -1.0] + [0.0] * 14, 176, 0).pack(bare)
+                for frame in (unsigned, wrong.encode(cmd), b"\xfd\x00garbage"):
+                    pub.put(frame)
+                    sent["n"] += 1
+                for g in genuine.drain()[:1]:  # replay a genuine signed command
+                    pub.put(g.payload)
+                    sent["n"] += 1
+                time.sleep(0.002)
+        finally:
+            z.close()
+
+    th = threading.Thread(target=intruder, daemon=True)
+    th.start()
+    try:
+        out, err = p.communicate(timeout=RUN_TIMEOUT_S)
+    finally:
+        stop.set()
+        th.join(5)
+        if p.poll() is None:
+            p.kill()
+    run = json.loads(out)
+    assert sent["n"] > 0
+    assert run["rejected_commands"] > 0 and run["malformed_frames"]["commands"] > 0
+    plant = json.loads((tmp_path / "plant.json").read_text())
+    dec = plant["decoder"]
+    assert dec["unsigned"] > 0 and dec["bad_signature"] > 0
+    assert run["trajectory_digest"] == simulate(cfg, duration_s=1.0)["trajectory_digest"]
+
+
+# --- realtime ---------------------------------------------------------------------------------------
+def test_short_realtime_run_with_jitter_and_loss(tmp_path):
+    rc, run, err = drogue_hil("run", "wake", "--mode", "realtime", "--duration", "2.0", "--no-record",
+                              "--latency-ms", "5", "--jitter-ms", "1", "--loss", "0.05", "--out", str(tmp_path),
+                              "--json")
+    assert rc == 0, err
+    up, down = run["link"]["up"], run["link"]["down"]
+    # sensors: 200 + 100 + 20 Hz for 2 s; the realtime loss is the injected one (a frame or two may
+    # still be in flight when the plant stops)
+    assert up["sent"] == pytest.approx(640, abs=3)
+    assert 0 < up["injected"]["lost"] < 0.12 * up["sent"]
+    assert up["lost"] == up["injected"]["lost"] + up["injected"]["in_flight"]  # still in the delay line at the end
+    assert 4.0 < up["latency_ms"]["p50"] < 7.5 and 4.0 < down["latency_ms"]["p50"] < 7.5
+    assert run["timing"]["plant_loop"]["lateness_ms"]["p50"] < 0.5
+    assert run["timing"]["controller_loop"]["iterations"] > 150
+    assert processes_left(tmp_path) == []
