@@ -14,6 +14,18 @@
    the mean busy time per iteration; ratios recorder / null sink (the recorder's own cost) and
    recorder / nobody (everything). Lateness ratios use a floor of 10 us on the denominator, since
    an idle loop's p99 lateness can be a fraction of a microsecond.
+3. The real thing (primary figure): ``drogue-hil run SCENARIO --mode realtime --duration D``
+   (plant, controller and recorder processes) with and without the recorder (``--no-record``),
+   ``--repeats`` times each, alternating. Reported per run, from its summary.json: the plant's
+   (1 kHz) and the controller's (100 Hz) loop lateness p99, period jitter p99 and deadline misses
+   (startup ones excluded), link losses; with the recorder also what it recorded against what was
+   published and its throughput on real traffic (samples logged per second of its flush time).
+   ``loop_ratio`` = plant loop lateness p99 without the recorder / with it (the median over the
+   repeats; floor 10 us on both): lateness is what a paced loop suffers from a competing process
+   (it measures when the loop got the CPU back, not how long its own work took), and the loops do
+   not report a busy time. 1 = no cost, 0.5 = the recorder doubles the p99 lateness. On a shared
+   2-core machine single runs scatter widely (one scheduler stall of 300 ms sets the max, not the
+   p99): use ``--repeats`` >= 3 before reading much into the ratio.
 """
 
 from __future__ import annotations
@@ -181,12 +193,97 @@ def _loop_run(duration_s: float, key: SigningKey, attach: str) -> dict:
     return result
 
 
+# the real run ----------------------------------------------------------------------------------------
+_FLOOR_MS = 0.01
+
+
+def _loop(d: dict | None) -> dict | None:
+    if not d:
+        return None
+    return {"lateness_p99_ms": d["lateness_ms"]["p99"], "lateness_max_ms": d["lateness_ms"]["max"],
+            "period_jitter_p99_ms": d["period_jitter_ms"]["p99"],
+            "deadline_misses": d["deadline_misses"] - d.get("startup_misses", 0),
+            "miss_threshold_ms": d["miss_threshold_ms"], "iterations": d["iterations"]}
+
+
+def real_run(scenario: str, duration_s: float, record: bool) -> dict:
+    """One ``drogue-hil run ... --mode realtime``; its loop timing, losses and the recorder's figures."""
+    with tempfile.TemporaryDirectory() as d:
+        argv = [sys.executable, "-m", "drogue_hil.cli", "run", scenario, "--mode", "realtime",
+                "--duration", repr(duration_s), "--out", d, "--json"] + ([] if record else ["--no-record"])
+        p = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True, timeout=180 + 3 * duration_s, check=False)
+        try:
+            s = json.loads((Path(d) / "summary.json").read_text())
+        except (OSError, ValueError):
+            raise RuntimeError(f"drogue-hil run wrote no summary (exit {p.returncode}): {p.stderr[-2000:]}") from None
+        if s.get("failed"):
+            raise RuntimeError(f"drogue-hil run failed: {s.get('error')}")
+        out = {"recorder": record, "plant_loop": _loop(s["timing"]["plant_loop"]),
+               "controller_loop": _loop(s["timing"]["controller_loop"]),
+               "link_lost": {"up": s["link"]["up"]["lost"], "down": s["link"]["down"]["lost"]},
+               "round_trip_ms": s["timing"]["round_trip_ms"], "scheduling": s["timing"]["scheduling"]}
+        if record:
+            rec = json.loads((Path(d) / "recorder.json").read_text())
+            keys = rec["keys"]
+
+            def got(k):
+                return keys.get(k, {}).get("frames", 0)
+
+            from drogue_hil.config import load_config, resolve_scenario_path
+
+            rate_hz = load_config(resolve_scenario_path(scenario)).scenario.record_rate_hz
+            plant_records = round(duration_s * rate_hz) + 1  # t = 0 included
+            out["recording"] = {
+                "sensor_frames": {"published": s["link"]["up"]["sent"],
+                                  "recorded": sum(got(f"sensors/{x}") for x in ("imu", "attitude", "dgps"))},
+                "fin_commands": {"sent": s["link"]["down"]["sent"], "recorded": got("cmd/fins")},
+                "plant_records": {"expected": plant_records, "recorded": got("telemetry/plant")},
+                "controller_records": {"ticks": s["link"]["down"]["sent"], "recorded": got("telemetry/controller")},
+                "payloads": rec["frames"], "rejected": rec["rejected"], "samples_logged": rec["samples_logged"],
+                "samples_per_s_of_flush_time": rec["samples_per_s"],
+                # wall time inside flush (includes being preempted): an upper bound on its CPU share
+                "flush_time_share_of_run": rec["flush_ms"]["total"] / 1e3 / duration_s,
+                "flush_ms_mean": rec["flush_ms"]["mean"], "flush_ms_max": rec["flush_ms"]["max"],
+                "rrd_bytes": (Path(d) / "run.rrd").stat().st_size,
+            }
+        return out
+
+
+def real_runs(scenario: str, duration_s: float, repeats: int) -> dict:
+    runs = {"without_recorder": [], "with_recorder": []}
+    for _ in range(repeats):  # alternate, so a slow spell of the shared machine hits both
+        runs["without_recorder"].append(real_run(scenario, duration_s, record=False))
+        runs["with_recorder"].append(real_run(scenario, duration_s, record=True))
+
+    def med(side, loop, key):
+        v = [r[loop][key] for r in runs[side] if r[loop] is not None and r[loop][key] is not None]
+        return float(np.median(v)) if v else None
+
+    def ratio(loop, key):
+        a, b = med("without_recorder", loop, key), med("with_recorder", loop, key)
+        return None if a is None or b is None else max(a, _FLOOR_MS) / max(b, _FLOOR_MS)
+
+    return {"scenario": scenario, "duration_s": duration_s, "repeats": repeats, **runs,
+            "loop_ratio": ratio("plant_loop", "lateness_p99_ms"),
+            "loop_ratio_metric": "plant loop lateness p99, without recorder / with (median of repeats, 10 us floor)",
+            "controller_lateness_p99_ratio": ratio("controller_loop", "lateness_p99_ms"),
+            "plant_deadline_misses": {side: [r["plant_loop"]["deadline_misses"] for r in runs[side] if r["plant_loop"]]
+                                      for side in runs},
+            "plant_period_jitter_p99_ratio": ratio("plant_loop", "period_jitter_p99_ms"),
+            "controller_period_jitter_p99_ratio": ratio("controller_loop", "period_jitter_p99_ms")}
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--json", action="store_true")
     p.add_argument("--traffic-s", type=float, default=4.0, help="seconds of traffic for the throughput part")
     p.add_argument("--loop-s", type=float, default=3.0, help="seconds of each paced-loop run")
-    p.add_argument("--skip-loop", action="store_true")
+    p.add_argument("--skip-loop", action="store_true", help="skip the stand-in paced loop (part 2)")
+    p.add_argument("--skip-throughput", action="store_true", help="skip the in-process throughput (part 1)")
+    p.add_argument("--skip-real", action="store_true", help="skip the real realtime runs (part 3)")
+    p.add_argument("--scenario", default="combined", help="scenario of the real runs (default combined)")
+    p.add_argument("--duration", type=float, default=10.0, help="seconds of each real run (default 10)")
+    p.add_argument("--repeats", type=int, default=1, help="real runs with and without the recorder (default 1)")
     p.add_argument("--loop", nargs=3, metavar=("ENDPOINT", "PREFIX", "SECONDS"), help=argparse.SUPPRESS)
     p.add_argument("--wait-subscriber", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--sink", nargs=2, metavar=("ENDPOINT", "PREFIX"), help=argparse.SUPPRESS)
@@ -197,8 +294,14 @@ def main(argv=None) -> int:
     if args.sink:
         null_sink(*args.sink)
         return 0
+    if args.repeats < 1 or not args.duration > 0:
+        p.error(f"--repeats must be >= 1 and --duration > 0, got {args.repeats} and {args.duration}")
     key = SigningKey.generate()
-    result = {"throughput": throughput(args.traffic_s, key)}
+    result = {}
+    if not args.skip_real:
+        result["real_run"] = real_runs(args.scenario, args.duration, args.repeats)
+    if not args.skip_throughput:
+        result["throughput"] = throughput(args.traffic_s, key)
     if not args.skip_loop:
         runs = {a: _loop_run(args.loop_s, key, a) for a in ("nobody", "null_sink", "recorder")}
         rec, sink, idle = runs["recorder"], runs["null_sink"], runs["nobody"]

@@ -13,7 +13,9 @@ file this writes.
    omega_y): with C_x the rows of those outputs, T = C_x maps reduced states to physical ones.
 4. Discretize at the controller rate (zero-order hold), LQR with the paper's Q and R
    (``control.dlqr``), steady-state Kalman gain for the measurement groups (``control.dlqe``).
-5. Margins of the loop broken at each fin input (loop at a time), with the other loop closed.
+5. Check the reduced-order controller on the *full* linear model: closed-loop spectral radius
+   (a reduced model can miss a mode the controller then excites: spillover) and the gain, phase
+   and delay margins of the observer-based loop broken at each fin input, the other loop closed.
 """
 
 from __future__ import annotations
@@ -208,18 +210,62 @@ class DesignResult:
     checks: dict
 
 
-def loop_margins(Ad, Bd, K, dt_s: float) -> list[dict]:
-    """Gain (dB), phase (deg) and delay (ms) margins of the state-feedback loop broken at each input."""
+def with_servo_lag(lin: Linearization, rows, tau_s: float) -> control.StateSpace:
+    """The full linear plant behind first-order servos (lag ``tau_s``, s), outputs ``rows``.
+
+    The gains are computed without the servos (paper section 3.4); the check runs with them, as
+    the plant flies. Inputs: shaft commands, rad. States: the plant's, then the two shaft angles.
+    """
+    n = lin.A.shape[0]
+    A = np.block([[lin.A, lin.B], [np.zeros((2, n)), -np.eye(2) / tau_s]])
+    B = np.vstack([np.zeros((n, 2)), np.eye(2) / tau_s])
+    C = np.hstack([lin.C[rows], lin.D[rows]])
+    return control.ss(A, B, C, 0.0)
+
+
+def observer_controller(A, B, C, K, L, dt_s: float) -> control.StateSpace:
+    """The flight-controller law as a discrete system from the measurements to the fin commands.
+
+    Per tick (predictor form, as the law runs it): correct x_c = x_p + L (y - C x_p), command
+    u = -K x_c, predict x_p+ = A x_c + B u. Hence
+    x_p+ = (A - B K)(I - L C) x_p + (A - B K) L y,  u = -K (I - L C) x_p - K L y.
+    """
+    n = A.shape[0]
+    M = np.eye(n) - L @ C
+    ABK = A - B @ K
+    return control.ss(ABK @ M, ABK @ L, -K @ M, -K @ L, dt_s)
+
+
+def full_order_radius(plant: control.StateSpace, ctrl: control.StateSpace) -> float:
+    """Spectral radius of the full-order plant with the reduced-order controller (positive feedback
+    of the controller's output, which already carries the minus sign of u = -K x)."""
+    cl = control.feedback(plant, ctrl, sign=+1)
+    return float(np.max(np.abs(np.linalg.eigvals(np.asarray(cl.A)))))
+
+
+def loop_margins(plant: control.StateSpace, ctrl: control.StateSpace) -> list[dict]:
+    """Gain (dB), phase (deg) and delay (ms) margins of the loop broken at each fin input.
+
+    The plant is the full-order linear model (not the reduced one the gains were computed on) and
+    the controller the observer-based law, so the margins are those of the loop that will fly;
+    the other fin loop stays closed. ``L_i = -(u_i out of the controller) / (u_i into the plant)``.
+    """
     out = []
-    nu = Bd.shape[1]
+    dt_s = plant.dt
+    Ap, Bp, Cp = (np.asarray(x) for x in (plant.A, plant.B, plant.C))
+    Ac, Bc, Cc, Dc = (np.asarray(x) for x in (ctrl.A, ctrl.B, ctrl.C, ctrl.D))
+    npl, nc, nu = Ap.shape[0], Ac.shape[0], Bp.shape[1]
     for i in range(nu):
-        # close the other inputs, break input i: L(z) = K_i (zI - (A - B_o K_o))^-1 B_i
-        others = [j for j in range(nu) if j != i]
-        Acl = Ad - Bd[:, others] @ K[others, :]
-        L = control.ss(Acl, Bd[:, [i]], K[[i], :], 0.0, dt_s)
-        gm, pm, _, wpc, wgc, _ = control.stability_margins(L, returnall=False)
+        j = [k for k in range(nu) if k != i]
+        # states (x_plant, x_ctrl); input: u_i into the plant; output: the controller's u_i
+        A = np.block([[Ap + Bp[:, j] @ Dc[j] @ Cp, Bp[:, j] @ Cc[j]], [Bc @ Cp, Ac]])
+        B = np.vstack([Bp[:, [i]], np.zeros((nc, 1))])
+        C = -np.hstack([Dc[[i]] @ Cp, Cc[[i]]])
+        loop = control.ss(A, B, C, 0.0, dt_s)
+        gm, pm, _, wpc, wgc, _ = control.stability_margins(loop, returnall=False)
         delay = (math.radians(pm) / wgc) if (wgc and np.isfinite(pm) and wgc > 0) else math.inf
-        out.append({"input": ("delta_f", "delta_a")[i], "gain_margin_db": 20 * math.log10(gm) if gm and np.isfinite(gm) else math.inf,
+        out.append({"input": ("delta_f", "delta_a")[i],
+                    "gain_margin_db": 20 * math.log10(gm) if gm and np.isfinite(gm) else math.inf,
                     "phase_margin_deg": float(pm), "crossover_rad_s": float(wgc) if wgc else float("nan"),
                     "delay_margin_ms": delay * 1e3})
     return out
@@ -259,7 +305,8 @@ def design(cfg: Config, progress=None) -> DesignResult:
     # process noise: the disturbances act like an unknown fin input (0.05 rad rms per tick) plus a
     # little on every state
     G = np.hstack([np.eye(order), Bd])
-    process = np.diag(np.concatenate([np.full(order, 1e-8), np.full(2, 0.05**2)]))
+    process = np.diag(np.concatenate([np.full(order, d.observer_state_noise),
+                                      np.full(2, d.observer_input_noise_rad**2)]))
     say("observer")
     Lall, _, obs_eig = control.dlqe(Ad, G, Cm, process, np.diag(meas_sigma**2))
     Lall = np.asarray(Lall)
@@ -292,8 +339,18 @@ def design(cfg: Config, progress=None) -> DesignResult:
         u_trim_rad=u0, A=Ad, B=Bd, K=K, groups=tuple(groups), failsafe_group="dgps",
         lqr_Q=Q, lqr_R=R, created_by="drogue-hil design 1",
     )
-    margins = loop_margins(Ad, Bd, K, dt)
-    checks = {"reduced_dc_gain_error": _dc_check(lin, red), "observer_spectral_radius": float(np.max(np.abs(obs_eig)))}
+    full = control.sample_system(with_servo_lag(lin, sel, cfg.fins.servo_tau_s), dt, method="zoh")
+    ctrl = observer_controller(Ad, Bd, Cm, K, Lall, dt)
+    say("full-order check")
+    margins = loop_margins(full, ctrl)
+    rho_full = full_order_radius(full, ctrl)
+    checks = {"reduced_dc_gain_error": _dc_check(lin, red), "observer_spectral_radius": float(np.max(np.abs(obs_eig))),
+              "full_order_closed_loop_radius": rho_full,
+              "full_order_state_count": int(lin.A.shape[0]) + 2}
+    if rho_full >= 1.0:
+        raise RuntimeError(f"the controller destabilizes the full {lin.A.shape[0]}-state linear plant with its servos (closed-loop "
+                           f"spectral radius {rho_full:.4f} >= 1): the {order}-state model misses a mode it excites. "
+                           f"Raise design.reduced_order or design.observer_input_noise_rad, or soften the weights")
     return DesignResult(gains, red, disc, np.asarray(cl_eig), margins, eq, u0, lin, checks)
 
 

@@ -81,6 +81,14 @@ class KeyStats:
     rejected: int = 0
     undecoded: int = 0
     reasons: dict = dataclasses.field(default_factory=lambda: defaultdict(int))
+    #: records carrying a header ``seq`` (0, 1, 2, ... per publishing key): how many, the highest
+    seq_count: int = 0
+    seq_max: int = -1
+
+    @property
+    def seq_lost(self) -> int | None:
+        """Records missing from the sequence 0..seq_max (None: the publisher numbers nothing)."""
+        return max(self.seq_max + 1 - self.seq_count, 0) if self.seq_count else None
 
 
 class _Columns:
@@ -253,6 +261,10 @@ class Recorder:
             st.reasons["malformed_record"] += 1
             return
         st.decoded += 1
+        seq = r.meta.get("seq")
+        if isinstance(seq, int) and not isinstance(seq, bool) and seq >= 0:
+            st.seq_count += 1
+            st.seq_max = max(st.seq_max, seq)
         name = key[len(scene.TELEMETRY_PREFIX):]
         if r.kind == records.EVENT:
             m = r.meta
@@ -380,7 +392,7 @@ class Recorder:
                     self._rec.log(path, rr.SeriesLines(names=["frames", "decoded", "rejected", "lost (seq gaps)"]),
                                   static=True)
                 dec = self._decoders.get(key)
-                lost = dec.stats.lost if dec is not None else 0
+                lost = dec.stats.lost if dec is not None else (st.seq_lost or 0)
                 self._rec.send_columns(path, indexes=self._indexes([self._max_t_ns], [now]),
                                        columns=rr.Scalars.columns(
                                            scalars=np.array([[st.frames, st.decoded, st.rejected, lost]], dtype=float)))
@@ -424,8 +436,9 @@ class Recorder:
             "tlog": str(self._tlog.path) if self._tlog is not None else None,
             "tlog_frames": self._tlog.frames if self._tlog is not None else 0,
             "keys": {k: {"frames": s.frames, "bytes": s.bytes, "decoded": s.decoded, "rejected": s.rejected,
-                         "undecoded": s.undecoded, "reasons": dict(s.reasons), **({"decoder": decoders[k]}
-                                                                                  if k in decoders else {})}
+                         "undecoded": s.undecoded, "reasons": dict(s.reasons),
+                         **({"decoder": decoders[k]} if k in decoders else {}),
+                         **({"seq_lost": s.seq_lost} if s.seq_lost is not None else {})}
                      for k, s in sorted(self.keys.items())},
             "frames": sum(s.frames for s in self.keys.values()),
             "decoded": sum(s.decoded for s in self.keys.values()),

@@ -154,7 +154,8 @@ class Run:
                 # integer ns to the end: receive (raw monotonic) - bench time 0 - the sample's own time
                 out[name] = ((e.recv_ns[ok] - offset) - epoch - e.t_ns[ok]) * 1e-6
             self.notes.append("realtime: one-way latency per frame at the recorder, receive - epoch - t_ns "
-                              "(fin commands pass through the plant's Zenoh peer on the way).")
+                              "(fin commands pass through the plant's Zenoh peer on the way; a DGPS fix is "
+                              "stamped with its measurement time, so its modelled sensor latency is included).")
             return out
         # no mode or no clock: what the processes' link records reported (newest frame, once a second)
         out = {}

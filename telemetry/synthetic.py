@@ -37,15 +37,19 @@ class Traffic:
 
     Attributes
     ----------
-    payloads : list of (key_suffix, payload bytes, t_ns)
+    payloads : list of (key_suffix, payload bytes, receive stamp ns)
+        The receive stamp is the sample's t_ns in lockstep; in realtime the monotonic time it
+        arrives: ``epoch_ns + t_ns + delay_ns[key][i]``.
     fed : dict of entity path -> (t_ns array (N,), values array (N, k)) for the scalar signals
     run_info : dict with ``reference_position_m``, ``settling_s``, ``capture_radius_m``, ``meta``
+    delay_ns : dict of key suffix -> (N,) int64 one-way delay of each payload (realtime), ns
     """
 
     payloads: list = field(default_factory=list)
     fed: dict = field(default_factory=dict)
     run_info: dict = field(default_factory=dict)
     counts: dict = field(default_factory=dict)
+    delay_ns: dict = field(default_factory=dict)
 
     def feed(self, path: str, t_ns: int, value) -> None:
         ts, vs = self.fed.setdefault(path, ([], []))
@@ -60,16 +64,23 @@ def _quat(t: float) -> tuple[float, float, float, float]:
 
 def make_traffic(duration_s: float = 1.0, *, key: SigningKey, n_links: int = 40, seed: int = 0,
                  control: bool = True, scenario: str = "synthetic", settling_s: float = 0.2,
-                 capture_radius_m: float = 0.3, poweroff: bool = True) -> Traffic:
+                 capture_radius_m: float = 0.3, poweroff: bool = True, mode: str = "lockstep",
+                 epoch_ns: int = 5_000_000_000) -> Traffic:
     """Traffic of one run: run_info, sensors, truth, fins, plant/controller/link records, events.
 
     Times step on the 1 ms grid; every stream is due where ``t_ms % (1000 / rate) == 0``.
+    ``mode="realtime"`` puts ``epoch_ns`` (monotonic ns of bench time 0) into run_info and stamps
+    every payload as received ``epoch_ns + t_ns`` plus a known delay of 0.1 to 3.1 ms.
     """
     rng = np.random.default_rng(seed)
     tr = Traffic()
     plant, ctrl = Encoder(PLANT), Encoder(CONTROLLER, key=key)
     ref = np.array([-20.0, 0.0, 6.0])
-    info_meta = {"scenario": scenario, "seed": seed, "control": control, "mode": "lockstep"}
+    if mode not in ("lockstep", "realtime"):
+        raise ValueError(f"make_traffic: mode must be 'lockstep' or 'realtime', got {mode!r}")
+    info_meta = {"scenario": scenario, "seed": seed, "control": control, "mode": mode}
+    if mode == "realtime":
+        info_meta["epoch_monotonic_ns"] = int(epoch_ns)
     tr.run_info = {"reference_position_m": ref, "settling_s": settling_s, "capture_radius_m": capture_radius_m,
                    "meta": info_meta}
     tr.payloads.append(("telemetry/run_info", records.encode(
@@ -129,6 +140,14 @@ def make_traffic(duration_s: float = 1.0, *, key: SigningKey, n_links: int = 40,
     if poweroff:
         tr.payloads.append(("heartbeat/plant", plant.encode(Heartbeat(n_ms * 1_000_000, "plant", State.POWEROFF)),
                             n_ms * 1_000_000))
+    if mode == "realtime":
+        stamped, delays = [], {}
+        for i, (k, p, t) in enumerate(tr.payloads):
+            d = 100_000 + (i * 7919) % 3_000_000  # a deterministic spread, distinct per payload
+            stamped.append((k, p, epoch_ns + t + d))
+            delays.setdefault(k, []).append(d)
+        tr.payloads = stamped
+        tr.delay_ns = {k: np.asarray(v, dtype=np.int64) for k, v in delays.items()}
     tr.fed = {k: (np.asarray(ts, dtype=np.int64), np.asarray(vs)) for k, (ts, vs) in tr.fed.items()}
     tr.counts = {}
     for k, _, _ in tr.payloads:

@@ -49,8 +49,20 @@ def test_design_is_stable_with_margins(tmp_path):
     for m in r.margins:
         assert m["gain_margin_db"] > 6.0 and m["phase_margin_deg"] > 30.0
     assert r.checks["reduced_dc_gain_error"] < 1e-6
+    # the reduced-order controller on the full linear plant with servos: stable
+    assert r.checks["full_order_closed_loop_radius"] < 1.0
     path = write_gains(r, cfg)
     assert path.exists()
+
+
+def test_design_refuses_a_controller_that_destabilizes_the_full_plant(tmp_path):
+    """The 16-state design shipped earlier held the reduced model but excited a 1.8 Hz hose mode
+    the reduction had dropped (full-order closed-loop radius 1.049): design must refuse it."""
+    cfg = scenario("combined", tmp_path)
+    cfg = dataclasses.replace(cfg, design=dataclasses.replace(
+        cfg.design, reduced_order=16, q_position=100.0, observer_state_noise=1e-8, observer_input_noise_rad=0.05))
+    with pytest.raises(RuntimeError, match="destabilizes the full"):
+        design(cfg)
 
 
 @pytest.fixture(scope="module")
@@ -61,7 +73,8 @@ def gains_dir(tmp_path_factory):
 
 
 def test_loop_holds_the_equilibrium_with_ideal_sensors(gains_dir):
-    r = simulate(scenario("wake", gains_dir, ideal_sensors=True, duration_s=2.0), control=True)
+    # 6 s: the spillover instability of the old design took 2.5 s to show
+    r = simulate(scenario("wake", gains_dir, ideal_sensors=True, duration_s=6.0), control=True)
     assert r["peak_deviation_m"]["radial"] < 1e-3
     assert r["controller_modes"].get("FAILSAFE", 0) == 0
 
@@ -82,7 +95,7 @@ def test_shipped_gains_file_is_current(tmp_path):
     # balanced states are defined up to their signs, which may differ between runs: compare what
     # is invariant under x -> S x: closed-loop poles and the loop K (zI - A)^-1 B
     for g in (shipped, fresh):
-        assert g.K.shape == (2, 16)
+        assert g.K.shape == (2, 24)
 
     def invariants(g):
         poles = np.sort_complex(np.linalg.eigvals(g.A - g.B @ g.K))

@@ -247,3 +247,18 @@ def test_sequence_gaps_show_as_lost_frames_per_key(tmp_path):
     frames_seen, decoded, rejected, lost = r.entities["/link/recorder/sensors/imu"].scalars()[-1]
     assert (frames_seen, decoded, rejected, lost) == (4, 4, 0, 2)
     assert rec.stats()["keys"]["sensors/imu"]["decoder"]["lost"] == 2
+
+
+def test_record_sequence_gaps_are_counted_per_key(tmp_path):
+    """Records numbered in their header (``seq`` 0, 1, 2, ... per key): the gaps are the losses."""
+    rec = Recorder(tmp_path / "s.rrd", None, key=None)
+    kept = [0, 1, 2, 5, 6, 9]  # 3, 4, 7, 8 lost on the way
+    for i in kept:
+        rec.on_payload("telemetry/controller", records.encode("controller", i * 10_000_000, {"mode": 0.0}, seq=i), i)
+    rec.on_payload("telemetry/plant", records.encode("plant", 0, {"p_TD_T": [0.0, 0.0, 0.0]}), 0)  # unnumbered
+    rec.close()
+    keys = rec.stats()["keys"]
+    assert keys["telemetry/controller"]["seq_lost"] == 4
+    assert "seq_lost" not in keys["telemetry/plant"]
+    lost = read_recording(tmp_path / "s.rrd").entities["/link/recorder/telemetry/controller"].scalars()[-1, 3]
+    assert lost == 4

@@ -52,8 +52,10 @@ def test_json_metrics_equal_deviation_metrics_on_the_fed_samples(runs, capsys):
     assert got["trajectory_digest"] == digest
     assert got["control"] is True and got["scenario"] == "synthetic"
     assert got["samples"] == len(on.fed["/plant/p_TD_T"][0])
-    lat = np.concatenate([on.fed[f"/link/{c}/latency_ms"][1][:, 0] for c in ("plant", "controller")])
-    assert got["latency_ms"]["max"] == lat.max()
+    # lockstep: no wall-clock latency, said so instead of plotted
+    assert got["mode"] == "lockstep" and got["latency_ms"] is None
+    assert any("lockstep" in n and "no histogram" in n for n in got["notes"])
+    assert not (d / "one" / "latency.png").exists()
 
 
 def test_two_recordings_compare_controlled_and_uncontrolled(runs, capsys):
@@ -62,7 +64,7 @@ def test_two_recordings_compare_controlled_and_uncontrolled(runs, capsys):
     assert review.main([str(off_path), str(on_path), "--out", str(out_dir)]) == 0
     err = capsys.readouterr().err
     assert "reading" in err  # progress on stderr
-    for name in ("displacement.png", "fins.png", "latency.png", "report.md"):
+    for name in ("displacement.png", "fins.png", "report.md"):
         assert (out_dir / name).stat().st_size > 0, name
     report = (out_dir / "report.md").read_text()
     assert "](displacement.png)" in report and "| control | False | True |" in report
@@ -97,3 +99,56 @@ def test_recording_without_run_info_exits_2(tmp_path, capsys):
         rec.on_payload("telemetry/plant", records.encode("plant", 0, {"p_TD_T": [1.0, 2.0, 3.0]}), 0)
     assert review.main([str(tmp_path / "r.rrd"), "--out", str(tmp_path / "o")]) == 2
     assert "no run_info" in capsys.readouterr().err
+
+
+def test_realtime_latency_is_per_frame_receive_minus_epoch_minus_t(tmp_path):
+    """Each sensor frame's and fin command's one-way delay comes back exactly, ns for ns, from the
+    receive stamps (stored on the wall clock) and run_info's epoch."""
+    key = SigningKey.generate()
+    tr = make_traffic(0.3, key=key, mode="realtime", epoch_ns=7_000_000_123)
+    path = _record(tmp_path / "rt.rrd", tr, key)
+    run = review.Run(review.read_recording(path, review._WANTED))
+    for stream, k in (("imu", "sensors/imu"), ("attitude", "sensors/attitude"), ("dgps", "sensors/dgps"),
+                      ("fins", "cmd/fins")):
+        np.testing.assert_array_equal(np.sort(run.latency[stream]), np.sort(tr.delay_ns[k]) * 1e-6, err_msg=stream)
+    m = run.metrics()
+    assert m["latency_ms"]["imu"]["max"] == tr.delay_ns["sensors/imu"].max() * 1e-6
+    assert m["latency_ms"]["imu"]["n"] == tr.counts["sensors/imu"]
+    out = review.review([path], tmp_path / "out")
+    assert (tmp_path / "out" / "latency.png").stat().st_size > 0 and "latency" in out["plots"]
+
+
+def test_nan_latency_and_no_mode_do_not_crash(tmp_path):
+    """A link record whose latency is NaN (the plant's before any command arrives) is skipped."""
+    with Recorder(tmp_path / "r.rrd", None, key=None) as rec:
+        rec.on_payload("telemetry/run_info", records.encode(
+            "run_info", 0, {"reference_position_m": [0.0, 0.0, 0.0], "settling_s": 0.0, "capture_radius_m": 1.0}), 0)
+        for i in range(3):
+            rec.on_payload("telemetry/plant", records.encode("plant", i * 10_000_000, {"p_TD_T": [0.1 * i, 0.0, 0.0]}), i)
+        rec.on_payload("telemetry/link/plant", records.encode(
+            "link", 0, {"sent": [1.0], "latency_ms": float("nan")}, streams=["imu"]), 5)
+    out = review.review([tmp_path / "r.rrd"], tmp_path / "o")
+    (m,) = out["recordings"]
+    assert m["latency_ms"] is None and "latency" not in out["plots"]
+    assert m["control"] is None  # no fin commands, nothing declared
+    assert (tmp_path / "o" / "report.md").exists()
+
+
+@pytest.mark.parametrize(("modes", "expected"), [
+    ([1, 1, 2, 1], True), ([0, 0, 0], False), ([0, 2, 2, 0], False), ([2, 2], None), ([], None), (None, None),
+    ([0, 1, 0], True), ([0.0, float("nan")], False)])
+def test_control_from_fin_modes(modes, expected):
+    arr = None if modes is None else np.asarray(modes, dtype=float)
+    assert review.control_from_fin_modes(arr) is expected
+
+
+def test_fin_commands_overrule_a_wrong_run_info(tmp_path):
+    key = SigningKey.generate()
+    tr = make_traffic(0.2, key=key, control=False)  # PASSIVE fin commands
+    ri = tr.run_info
+    lie = records.encode("run_info", 0, {k: ri[k] for k in ("reference_position_m", "settling_s", "capture_radius_m")},
+                         **{**ri["meta"], "control": True})
+    tr.payloads = [("telemetry/run_info", lie, 0) if k == "telemetry/run_info" else (k, p, t) for k, p, t in tr.payloads]
+    run = review.Run(review.read_recording(_record(tmp_path / "l.rrd", tr, key), review._WANTED))
+    assert run.control is False and run.label == "uncontrolled"
+    assert any("run_info says control=True but the fin commands say control=False" in n for n in run.notes)

@@ -1,0 +1,117 @@
+"""End to end: one real lockstep run (plant, controller, recorder as processes), then its files.
+
+``drogue-hil run wake --mode lockstep --duration 1`` once per module. Lockstep publishers block, so
+nothing may be missing: every count in the recording and the .tlog must equal what the processes
+say they sent, and the review's metrics, recomputed from the recording, must equal the plant's
+summary bit for bit.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from drogue_hil.config import load_config, resolve_scenario_path
+from telemetry import review
+from telemetry.rrdread import read_recording
+from telemetry.tlog import count_by_type
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIO, DURATION_S = "wake", 1.0
+pytestmark = pytest.mark.timeout(180)
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    p = subprocess.run([sys.executable, "-m", "drogue_hil.cli", "run", SCENARIO, "--mode", "lockstep",
+                        "--duration", repr(DURATION_S), "--out", str(out), "--json"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=120, check=False)
+    assert p.returncode == 0, f"drogue-hil run failed ({p.returncode}):\n{p.stderr[-3000:]}"
+    summary = json.loads((out / "summary.json").read_text())
+    assert not summary.get("failed"), summary.get("error")
+    assert json.loads(p.stdout) == summary
+    files = {n: json.loads((out / f"{n}.json").read_text()) for n in ("plant", "controller", "recorder")}
+    rec = read_recording(out / "run.rrd")
+    reviewed = review.review([out / "run.rrd"], out / "review")
+    return out, summary, files, rec, reviewed
+
+
+def test_review_metrics_equal_the_plant_summary_exactly(run):
+    _, summary, _, _, reviewed = run
+    (m,) = reviewed["recordings"]
+    for k in ("peak_deviation_m", "rms_deviation_m", "final_deviation_m", "within_capture_radius",
+              "capture_radius_m", "trajectory_digest"):
+        assert m[k] == summary[k], k
+    assert m["differs_from_summary"] == []
+    assert m["control"] is True is summary["control"]  # from the fin commands' modes on the wire
+    assert m["mode"] == "lockstep" and m["latency_ms"] is None
+
+
+def test_every_entity_has_the_expected_sample_count(run):
+    _, summary, files, rec, _ = run
+    cfg = load_config(resolve_scenario_path(SCENARIO))
+    plant_records = round(DURATION_S * cfg.scenario.record_rate_hz) + 1  # t = 0 included
+    steps = round(DURATION_S * cfg.design.controller_rate_hz)
+    ticks = files["controller"]["commands_sent"]
+    accepted = files["controller"]["accepted"]
+    assert sum(accepted.values()) == files["plant"]["sensor_frames"]["published"] == summary["link"]["up"]["sent"]
+    expected = {
+        "/plant/p_TD_T": plant_records, "/plant/fin_rad": plant_records, "/plant/tension_N": plant_records,
+        "/world/hose": plant_records, "/world/drogue": plant_records, "/sensors/truth/p_TD_T": plant_records,
+        "/controller/u_cmd_rad": ticks, "/controller/x_hat": ticks, "/controller/mode": ticks,
+        "/controller/fins/delta_fwd_rad": summary["link"]["down"]["sent"], "/controller/fins/mode": ticks,
+        "/sensors/imu/f_D": accepted["imu"], "/sensors/attitude/q_TD": accepted["attitude"],
+        "/sensors/dgps/p_TD_T": accepted["dgps"],
+        "/link/step/frames_sent": steps,
+        "/link/plant/sent": int(DURATION_S),  # link statistics at 1 Hz
+    }
+    counts = {path: len(rec.entities[path]) if path in rec.entities else None for path in expected}
+    assert counts == expected
+    assert ticks == steps - 1  # the final step marker ends the run, it gets no command
+    for c in ("plant", "controller"):
+        assert len(rec.entities[f"/link/heartbeat/{c}/state"]) >= 1, c
+    assert rec.run_info()["meta"]["scenario"] == SCENARIO
+    assert rec.wall_offset_ns() is not None
+
+
+def test_recorder_rejected_nothing_and_stopped_on_poweroff(run):
+    _, _, files, _, _ = run
+    st = files["recorder"]
+    assert st["rejected"] == 0, {k: v["reasons"] for k, v in st["keys"].items() if v["rejected"]}
+    assert st["stopped_by"] == "plant poweroff"
+    assert st["keys"]["cmd/fins"]["decoded"] == files["controller"]["commands_sent"]  # signed with the run's key
+
+
+def test_rrd_verifies(run):
+    out = run[0]
+    p = subprocess.run([str(Path(sys.executable).with_name("rerun")), "rrd", "verify", str(out / "run.rrd")],
+                       capture_output=True, text=True, timeout=60, check=False)
+    assert p.returncode == 0, p.stderr
+
+
+def test_tlog_counts_equal_the_link_statistics(run):
+    out, summary, files, _, _ = run
+    counts = count_by_type(out / "run.tlog")
+    link = summary["link"]
+    assert counts["HIGHRES_IMU"] + counts["ATTITUDE_QUATERNION"] + counts["GPS_RTK"] == link["up"]["sent"]
+    assert counts["HIL_ACTUATOR_CONTROLS"] == link["down"]["sent"]
+    cfg = load_config(resolve_scenario_path(SCENARIO))
+    # truth rides with the plant records; one step marker per controller instant
+    assert counts["HIL_STATE_QUATERNION"] == round(DURATION_S * cfg.scenario.record_rate_hz) + 1
+    assert counts["TIMESYNC"] == round(DURATION_S * cfg.design.controller_rate_hz)
+    assert sum(counts.values()) == files["recorder"]["tlog_frames"]
+
+
+def test_review_writes_plots_and_report(run):
+    out, _, _, _, reviewed = run
+    d = out / "review"
+    for name in ("displacement.png", "fins.png", "report.md"):
+        assert (d / name).stat().st_size > 0, name
+    assert "latency" not in reviewed["plots"]  # lockstep: sim time, no wall latency to plot
+    report = (d / "report.md").read_text()
+    assert "wall-clock latency means nothing" in report and "| differs from summary.json | nothing |" in report
