@@ -7,6 +7,14 @@ Prints one JSON object with --json: segments, sim_s, wall_s, realtime_factor for
 
 from __future__ import annotations
 
+import sys as _sys
+from pathlib import Path as _Path
+
+# run as a script, benchmarks/ comes first on sys.path and benchmarks/link.py would shadow the
+# ``link`` package: put the project root there instead
+if _sys.path and _Path(_sys.path[0]).resolve() == _Path(__file__).resolve().parent:
+    _sys.path[0] = str(_Path(__file__).resolve().parent.parent)
+
 import argparse
 import dataclasses
 import json

@@ -8,6 +8,14 @@ the in-process baseline, with the p50 ratio two-process / in-process.
 
 from __future__ import annotations
 
+import sys as _sys
+from pathlib import Path as _Path
+
+# run as a script, benchmarks/ comes first on sys.path and benchmarks/link.py would shadow the
+# ``link`` package: put the project root there instead
+if _sys.path and _Path(_sys.path[0]).resolve() == _Path(__file__).resolve().parent:
+    _sys.path[0] = str(_Path(__file__).resolve().parent.parent)
+
 import argparse
 import json
 import subprocess

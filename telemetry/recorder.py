@@ -81,14 +81,19 @@ class KeyStats:
     rejected: int = 0
     undecoded: int = 0
     reasons: dict = dataclasses.field(default_factory=lambda: defaultdict(int))
-    #: records carrying a header ``seq`` (0, 1, 2, ... per publishing key): how many, the highest
-    seq_count: int = 0
-    seq_max: int = -1
+    #: records carrying a header ``seq`` (0, 1, 2, ... per key and ``source``, as several processes
+    #: publish events on one key): source -> [records seen, highest seq]
+    seq: dict = dataclasses.field(default_factory=dict)
+
+    def count_seq(self, source: str, seq: int) -> None:
+        c = self.seq.setdefault(source, [0, -1])
+        c[0] += 1
+        c[1] = max(c[1], seq)
 
     @property
     def seq_lost(self) -> int | None:
-        """Records missing from the sequence 0..seq_max (None: the publisher numbers nothing)."""
-        return max(self.seq_max + 1 - self.seq_count, 0) if self.seq_count else None
+        """Records missing from the sequences 0..highest (None: the publishers number nothing)."""
+        return sum(max(top + 1 - n, 0) for n, top in self.seq.values()) if self.seq else None
 
 
 class _Columns:
@@ -263,8 +268,7 @@ class Recorder:
         st.decoded += 1
         seq = r.meta.get("seq")
         if isinstance(seq, int) and not isinstance(seq, bool) and seq >= 0:
-            st.seq_count += 1
-            st.seq_max = max(st.seq_max, seq)
+            st.count_seq(str(r.meta.get("source", "")), seq)
         name = key[len(scene.TELEMETRY_PREFIX):]
         if r.kind == records.EVENT:
             m = r.meta

@@ -4,12 +4,23 @@ The metrics are recomputed from the recording alone, with the functions the plan
 (:func:`drogue_hil.metrics.deviation_metrics`, :func:`drogue_hil.metrics.trajectory_digest`), on the
 ``plant/p_TD_T`` rows (float64 scalars, exactly as published) at ``t_s = t_ns * 1e-9`` and with the
 reference position, settling time and capture radius of the run's ``run_info`` record; so they
-equal the run summary's when the recording holds the same samples.
+equal the run summary's when the recording holds the same samples (always in lockstep; a realtime
+recorder may drop records under congestion). With the run's ``summary.json`` beside the recording,
+the report says which metrics differ from it.
+
+Controlled or not: from the modes of the fin commands on the wire (any ACTIVE: controlled; all
+PASSIVE, fail-safe ones aside: uncontrolled); ``run_info``'s ``control`` only when they cannot tell.
+
+Latency: in realtime, per frame, for the sensor frames and the fin commands, from the recorder's
+raw monotonic receive stamp (``receive_time`` minus the offset stored in the file), run_info's
+``epoch_monotonic_ns`` (bench time 0) and the frame's own ``t_ns``. In lockstep the bench runs in
+sim time and wall latency means nothing: no histogram, a note (with the injected sim-time latency
+from ``summary.json`` when it is there). Recordings with neither fall back to the finite values of
+the processes' link records.
 
 Plots in the manner of the paper's Figs. 17-19: lateral (y) and vertical (z) displacement of the
 drogue from its reference against time (controlled against uncontrolled when two recordings are
-given; the ``control`` entry of each run's ``run_info`` says which is which), fin angles commanded
-and achieved, and a histogram of the link latency.
+given), fin angles commanded and achieved, and a histogram of the one-way latency per stream.
 """
 
 from __future__ import annotations
@@ -30,7 +41,7 @@ from .rrdread import Recording, RecordingError, read_recording
 _LATENCY_ENTITIES = {"imu": "/sensors/imu/f_D", "attitude": "/sensors/attitude/q_TD",
                      "dgps": "/sensors/dgps/p_TD_T", "fins": "/controller/fins/mode"}
 _FIN_MODE = "/controller/fins/mode"
-_WANTED = ["/plant/p_TD_T", "/plant/fin_rad", "/plant/fin_cmd_rad", "/link/*/latency_ms", "/events",
+_WANTED = ["/plant/p_TD_T", "/plant/fin_rad", "/plant/fin_cmd_rad", "/link/**", "/events",
            *_LATENCY_ENTITIES.values()]
 
 

@@ -256,9 +256,14 @@ def test_record_sequence_gaps_are_counted_per_key(tmp_path):
     for i in kept:
         rec.on_payload("telemetry/controller", records.encode("controller", i * 10_000_000, {"mode": 0.0}, seq=i), i)
     rec.on_payload("telemetry/plant", records.encode("plant", 0, {"p_TD_T": [0.0, 0.0, 0.0]}), 0)  # unnumbered
+    # two sources on one key, each numbered from 0: plant loses 1, controller none
+    for src, seqs in (("plant", [0, 2]), ("controller", [0, 1])):
+        for i in seqs:
+            rec.on_payload("telemetry/events", records.encode_event(i, src, "x", seq=i), i)
     rec.close()
     keys = rec.stats()["keys"]
     assert keys["telemetry/controller"]["seq_lost"] == 4
+    assert keys["telemetry/events"]["seq_lost"] == 1
     assert "seq_lost" not in keys["telemetry/plant"]
     lost = read_recording(tmp_path / "s.rrd").entities["/link/recorder/telemetry/controller"].scalars()[-1, 3]
     assert lost == 4

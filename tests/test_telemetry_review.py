@@ -119,17 +119,21 @@ def test_realtime_latency_is_per_frame_receive_minus_epoch_minus_t(tmp_path):
 
 
 def test_nan_latency_and_no_mode_do_not_crash(tmp_path):
-    """A link record whose latency is NaN (the plant's before any command arrives) is skipped."""
+    """A link record whose latency is NaN (the plant's in lockstep) is skipped; with no mode the
+    finite values of the link records are what is left."""
     with Recorder(tmp_path / "r.rrd", None, key=None) as rec:
         rec.on_payload("telemetry/run_info", records.encode(
             "run_info", 0, {"reference_position_m": [0.0, 0.0, 0.0], "settling_s": 0.0, "capture_radius_m": 1.0}), 0)
         for i in range(3):
             rec.on_payload("telemetry/plant", records.encode("plant", i * 10_000_000, {"p_TD_T": [0.1 * i, 0.0, 0.0]}), i)
-        rec.on_payload("telemetry/link/plant", records.encode(
-            "link", 0, {"sent": [1.0], "latency_ms": float("nan")}, streams=["imu"]), 5)
+        for i, lat in enumerate((float("nan"), 0.75, float("nan"))):
+            rec.on_payload("telemetry/link/plant", records.encode(
+                "link", i * 1_000_000_000, {"sent": [1.0], "latency_ms": lat}, streams=["imu"]), 5 + i)
+        rec.on_payload("telemetry/link/controller", records.encode(
+            "link", 0, {"sent": [1.0], "latency_ms": float("nan")}, streams=["fins"]), 9)
     out = review.review([tmp_path / "r.rrd"], tmp_path / "o")
     (m,) = out["recordings"]
-    assert m["latency_ms"] is None and "latency" not in out["plots"]
+    assert m["latency_ms"] == {"plant": {"p50": 0.75, "p99": 0.75, "max": 0.75, "n": 1}}
     assert m["control"] is None  # no fin commands, nothing declared
     assert (tmp_path / "o" / "report.md").exists()
 

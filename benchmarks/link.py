@@ -1,0 +1,100 @@
+"""Two-process bench timing: a realtime run and a lockstep run of plant and controller over Zenoh.
+
+Prints (with ``--json``) the figures issue 5 asks for:
+
+* from a realtime run (default 60 s of the combined scenario, no recorder): ``deadline_misses``
+  (plant wake-ups more than one period late, start-up excluded), ``worst_plant_miss_ms``,
+  ``controller_jitter_p99_ms``, ``sensor_to_command_ms`` {p50, p99} (age of the newest IMU sample
+  when its command leaves), ``round_trip_ms`` {p50, p99} (sensor -> command -> applied);
+* ``zenoh_rtt_ms`` {p50, p99}: a bare ping-pong between two processes on this machine, the
+  transport's own floor for comparison (benchmarks/zenoh_rtt.py);
+* from a lockstep run of the same scenario: ``lockstep_realtime_factor`` and, as its baseline,
+  the in-process ``simulate`` factor in this process (``lockstep_vs_in_process``).
+
+Targets: no plant deadline missed by more than 1 ms, controller period jitter p99 <= 0.3 ms,
+sensor -> command p99 <= 2 ms, lockstep >= 10x real time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+# run as a script, this file's folder comes first on sys.path and its name would shadow the
+# ``link`` package: put the project root there instead
+if sys.path and Path(sys.path[0]).resolve() == Path(__file__).resolve().parent:
+    sys.path[0] = str(ROOT)
+
+
+def run(*args, timeout=900) -> dict:
+    with tempfile.TemporaryDirectory() as d:
+        p = subprocess.run([sys.executable, "-m", "drogue_hil.cli", "run", *args, "--no-record", "--out", d, "--json"],
+                           capture_output=True, text=True, timeout=timeout, cwd=ROOT,
+                           env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))
+        if p.returncode != 0:
+            raise RuntimeError(f"drogue-hil run {' '.join(args)} failed: {p.stderr[-2000:]}")
+        return json.loads(p.stdout)
+
+
+def zenoh_rtt() -> dict:
+    p = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "zenoh_rtt.py"), "--json"], capture_output=True,
+                       text=True, timeout=300, env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))
+    if p.returncode != 0:
+        return {"error": p.stderr[-500:]}
+    rtt = json.loads(p.stdout)["rtt_ms"]
+    return {"p50": rtt["p50"], "p99": rtt["p99"]}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scenario", default="combined")
+    ap.add_argument("--duration", type=float, default=60.0, help="realtime run length, s")
+    ap.add_argument("--lockstep-duration", type=float, default=7.0, help="lockstep run length, s")
+    ap.add_argument("--json", action="store_true")
+    a = ap.parse_args(argv)
+
+    rt = run(a.scenario, "--mode", "realtime", "--duration", str(a.duration), timeout=a.duration * 3 + 300)
+    t = rt["timing"]
+    pl, cl = t["plant_loop"], t["controller_loop"]
+    ls = run(a.scenario, "--mode", "lockstep", "--duration", str(a.lockstep_duration))
+
+    from drogue_hil.config import load_config, resolve_scenario_path
+    from drogue_hil.simulation import simulate
+
+    ref = simulate(load_config(resolve_scenario_path(a.scenario)), duration_s=a.lockstep_duration)
+    out = {
+        "scenario": a.scenario,
+        "realtime_duration_s": a.duration,
+        "deadline_misses": rt["deadline_misses"],
+        "startup_misses": pl.get("startup_misses"),
+        "worst_plant_miss_ms": pl.get("worst_miss_ms"),
+        "plant_lateness_ms": pl["lateness_ms"],
+        "controller_jitter_p99_ms": cl["period_jitter_ms"]["p99"],
+        "controller_deadline_misses": cl["deadline_misses"],
+        "sensor_to_command_ms": {k: t["sensor_to_command_ms"][k] for k in ("p50", "p99")},
+        "round_trip_ms": {k: t["round_trip_ms"][k] for k in ("p50", "p99")},
+        "link_up": {k: rt["link"]["up"][k] for k in ("sent", "received", "lost", "latency_ms")},
+        "link_down": {k: rt["link"]["down"][k] for k in ("sent", "received", "lost", "latency_ms")},
+        "scheduling": t["scheduling"],
+        "zenoh_rtt_ms": zenoh_rtt(),
+        "lockstep_realtime_factor": ls["realtime_factor"],
+        "in_process_realtime_factor": ref["realtime_factor"],
+        "lockstep_vs_in_process": ls["realtime_factor"] / ref["realtime_factor"],
+        "lockstep_digest_equals_in_process": ls["trajectory_digest"] == ref["trajectory_digest"],
+    }
+    if a.json:
+        print(json.dumps(out))
+    else:
+        for k, v in out.items():
+            print(f"{k}: {v}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
