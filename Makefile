@@ -11,14 +11,19 @@ STAMP := $(VENV)/.installed-stamp
 export OPENBLAS_NUM_THREADS := 1
 export MPLBACKEND := Agg
 
-.PHONY: run test test-slow bench clean-cache clean
+.PHONY: run sweep test test-slow bench clean-cache clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check -e '.[test]'
 	touch $(STAMP)
 
+# The main job: plant, flight controller and recorder as three processes, the default scenario
+# (combined disturbances, with control, realtime), summary on stdout, files under runs/<run id>/.
 run: $(STAMP)
+	$(BIN)/drogue-hil run
+
+sweep: $(STAMP)
 	$(BIN)/drogue-hil equilibrium --config configs/validation_ro2010.toml --sweep --plot runs/equilibrium_sweep.png
 
 test: $(STAMP)
@@ -33,6 +38,8 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/turbulence.py
 	$(BIN)/python benchmarks/closed_loop.py --json
 	$(BIN)/python benchmarks/zenoh_rtt.py --json
+	$(BIN)/python benchmarks/link.py --json
+	$(BIN)/python benchmarks/telemetry.py --json
 	$(BIN)/python benchmarks/point_location.py --json --skip-big
 
 # numba's cache does not notice edits in functions called across modules.

@@ -5,11 +5,11 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .commands import controller, design, equilibrium, plant, run, simulate
+from .commands import controller, design, equilibrium, latency_sweep, plant, run, simulate
 from .output import emit_json
 from .schema import ConfigError
 
-COMMANDS = (run, simulate, equilibrium, design, plant, controller)
+COMMANDS = (run, simulate, equilibrium, design, plant, controller, latency_sweep)
 
 
 # Subcommands whose parser lives with their component: `drogue-hil NAME ARGS` is `main(ARGS)` there.

@@ -241,7 +241,8 @@ class Launcher:
         ctrl = ctrl or {}
         for k in ("seed", "peak_deviation_m", "rms_deviation_m", "final_deviation_m", "within_capture_radius",
                   "capture_radius_m", "duration_s", "realtime_factor", "trajectory_digest", "out_of_mesh_lookups",
-                  "reference_position_m", "max_link_length_error", "segments", "deadline_misses", "scheduling"):
+                  "reference_position_m", "max_link_length_error", "segments", "deadline_misses", "scheduling",
+                  "fin_activity_rad"):
             out[k] = plant.get(k)
         out["wall_s"] = wall_s
         up_sent = plant["sensor_frames"]["offered"]

@@ -110,6 +110,7 @@ class PlantSide:
         self.telemetry = telemetry
         self.records: list[bytes] = []
         self._snapshots: list[tuple] = []
+        self._record_seq = 0
         self.truths: list[TruthSample] = []
         self.max_drift = 0.0
         self._last_cmd_t_ns = -1
@@ -218,13 +219,14 @@ class PlantSide:
         self.truths.append(TruthSample(tr.t_ns, q, tr.w_B, p, tr.v_D_T, self._specific_force(tr),
                                        float(np.linalg.norm(tr.v_D_T - tr.w_air_D_T))))
         w_gust = tr.w_air_D_T - env.w_inf_T - w_steady
-        self.records.append(records.encode("plant", tr.t_ns, {
+        self.records.append(records.encode("plant", tr.t_ns, seq=self._record_seq, fields={
             "nodes_T": tr.nodes_T, "p_TD_T": p, "v_TD_T": tr.v_D_T, "q_TD": q, "omega_D": tr.w_B,
             "alpha_beta_rad": tr.alpha_beta_rad, "deviation_T": p - self.setup.p_ref_T,
             "fin_cmd_rad": cmd, "fin_rad": tr.fin_rad, "F_aero_T": tr.F_aero_T,
             "M_aero_D": tr.M_aero_B, "tension_N": tr.tension_n, "w_air_T": tr.w_air_D_T,
             "w_steady_T": w_steady, "w_gust_T": w_gust, "p_receiver_T": p_rx, "failsafe": failsafe,
         }))
+        self._record_seq += 1
 
     def _specific_force(self, tr) -> np.ndarray:
         from plant.sensors.suite import specific_force
@@ -247,6 +249,10 @@ class PlantSide:
         t, p = np.asarray(self.series.t_s), np.asarray(self.series.p_D_T)
         m = deviation_metrics(t, p, s.p_ref_T, cfg.scenario.settling_s, cfg.scenario.capture_radius_m)
         self.commands.lost = self.down.stats.lost
+        cmd = np.asarray(self.series.cmd_rad)
+        du = np.angle(np.exp(1j * (cmd - self.u_trim_rad)))  # shortest way round, rad
+        sel = t >= cfg.scenario.settling_s - 1e-12
+        half = t >= 0.5 * t[-1]
         return {
             **m,
             "duration_s": self.plant.t_ns * 1e-9,
@@ -257,6 +263,11 @@ class PlantSide:
             "commands": vars(self.commands).copy(),
             "max_link_length_error": self.max_drift,
             "segments": s.model.n,
+            # fin command deviation from trim after settling, and over the run's second half (a
+            # loop losing stability shows as growing fin activity before the drogue moves much)
+            "fin_activity_rad": {"rms": np.sqrt(np.mean(du[sel] ** 2, axis=0)),
+                                 "rms_second_half": np.sqrt(np.mean(du[half] ** 2, axis=0)),
+                                 "max": np.max(np.abs(du[sel]), axis=0)},
         }
 
     def series_arrays(self) -> dict:

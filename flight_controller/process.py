@@ -98,6 +98,10 @@ class ControllerProcess:
         self._epoch = options.epoch_ns
         self._last_tick_wall: int | None = None
         self._next_hb_ns = 0
+        self._next_link_ns = 0
+        self._lat_mark = 0
+        self._link_seq = 0
+        self._last_tick_ns = 0
         for sig in (signal.SIGTERM, signal.SIGINT):
             try:
                 signal.signal(sig, self._on_signal)
@@ -166,17 +170,34 @@ class ControllerProcess:
         last = self.side.last
         groups = self.side.groups
         fields = {
-            "u_cmd_rad": [cmd.delta_fwd_rad, cmd.delta_aft_rad], "mode": float(last.mode) if last else 0.0,
+            "u_cmd_rad": [cmd.delta_fwd_rad, cmd.delta_aft_rad], "fin_mode": float(cmd.mode),
+            "watchdog_mode": float(last.mode) if last else float("nan"),
             "tick_lateness_ms": lateness_ns * 1e-6, "period_ms": float("nan") if period is None else period * 1e-6,
             "compute_us": compute * 1e-3,
         }
         if last is not None:
             fields["x_hat"] = last.x_hat
             fields["groups_used"] = [float(g in last.used) for g in groups] if groups else []
-        self.pub_rec.put(records.encode("controller", now_ns, fields))
+        self.pub_rec.put(records.encode("controller", now_ns, fields, seq=self.commands_sent - 1))
+        self._last_tick_ns = now_ns
+        if now_ns >= self._next_link_ns:
+            self._link_record(now_ns)
+            self._next_link_ns += 1_000_000_000
         if now_ns >= self._next_hb_ns:
             self.heartbeat(now_ns, State.CRITICAL if last is not None and last.mode == 2 else State.ACTIVE)
             self._next_hb_ns += 1_000_000_000
+
+    def _link_record(self, now_ns: int) -> None:
+        dec = [self.decoders[self.keys.of(s.value)].stats for s in _SENSOR_STREAMS]
+        lat = self.sensor_latency_ns[self._lat_mark:]
+        self._lat_mark = len(self.sensor_latency_ns)
+        self.pub_link.put(records.encode("link", now_ns, {
+            "sent": [self.commands_sent], "received": [d.accepted for d in dec],
+            "rejected": sum(d.malformed + d.rejected_security for d in dec),
+            "latency_ms": float(np.median(lat)) * 1e-6 if lat else float("nan"),
+        }, component="controller", streams=["fins"], received_streams=[s.value for s in _SENSOR_STREAMS],
+            latency_clock="wall" if self.opt.mode == "realtime" else "none (lockstep)", seq=self._link_seq))
+        self._link_seq += 1
 
     # meeting -----------------------------------------------------------------------------------
     def meet(self) -> None:
@@ -202,7 +223,7 @@ class ControllerProcess:
             self._lockstep()
         else:
             self._realtime()
-        self.heartbeat(0, State.POWEROFF)
+        self.heartbeat(self._last_tick_ns, State.POWEROFF)
         self.pub_cmd.stop()
         return self.report(time.perf_counter() - t0)
 

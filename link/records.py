@@ -15,6 +15,9 @@ Wire format of one record (little endian)::
 An *event* (fail-safe entered, command rejected, process warning) is a record of kind ``"event"``
 whose header also carries ``"level"``, ``"source"`` and ``"text"`` and has no fields.
 
+Publishers number each key's records in the header's ``seq`` (0, 1, ...) so the recorder can
+count the ones Zenoh dropped under congestion in realtime mode.
+
 Record kinds and their fields are defined here, once (:data:`PLANT_FIELDS`, :data:`CONTROLLER_FIELDS`,
 :data:`LINK_FIELDS`); a publisher may add fields, the recorder logs whatever a record carries.
 """
@@ -62,7 +65,8 @@ PLANT_FIELDS: dict[str, str] = {
 CONTROLLER_FIELDS: dict[str, str] = {
     "x_hat": "(n_x,) observer state estimate (deviation from trim, gains-file state units)",
     "u_cmd_rad": "(2,) fin command sent (forward, aft), rad",
-    "mode": "() 0 normal, 1 degraded, 2 fail-safe (flight_controller.watchdog.Mode)",
+    "fin_mode": "() mode sent with the command: 0 passive, 1 active, 2 fail-safe (link.samples.FinMode)",
+    "watchdog_mode": "() the law's input health: 0 normal, 1 degraded, 2 fail-safe (NaN uncontrolled)",
     "groups_used": "(n_groups,) 1 where the measurement group was fused this tick",
     "tick_lateness_ms": "() how late the tick started against its deadline, ms",
     "period_ms": "() time since the previous tick started, ms",
@@ -72,9 +76,10 @@ CONTROLLER_FIELDS: dict[str, str] = {
 #: Link statistics record, published by each process about once a second.
 LINK_FIELDS: dict[str, str] = {
     "sent": "(n_streams,) frames sent per stream, in the order of the header's 'streams'",
-    "received": "(n_streams,) frames accepted per stream",
+    "received": "(n_received,) frames accepted per stream, in the order of the header's 'received_streams'",
     "rejected": "() frames rejected (malformed or failed authentication)",
-    "latency_ms": "() one-way latency of the newest received frame, ms",
+    "latency_ms": "() median one-way latency of the frames received in the last window, ms "
+                  "(header 'latency_clock': wall, or sim for the plant's injected sim-time delays)",
 }
 
 

@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import contextlib
 import gc
+
+import numpy as np
 import os
 import signal
 import threading
@@ -145,6 +147,7 @@ class PlantProcess:
         # must still count
         self.dec_hb = Decoder(Stream.HEARTBEAT, drop_stale=False)
         self.frames_sent = 0
+        self.records_sent = 0
         self.controller_alive = True
         self.controller_lost_at_ns: int | None = None
         self.command_latency_ns: list[int] = []
@@ -156,6 +159,8 @@ class PlantProcess:
         self.loop_stats = None
         self._next_hb = 0
         self._next_link = _LINK_STATS_NS
+        self._link_lat_mark = 0
+        self._link_seq = 0
         self._last_controller_ns = time.monotonic_ns()
 
     # helpers -----------------------------------------------------------------------------------
@@ -177,6 +182,7 @@ class PlantProcess:
             self.pub_truth.put(self.enc.encode(t))
         for r in recs:
             self.pub_rec.put(r)
+            self.records_sent += 1
         for e in events:
             self.event(e.t_ns, e.level, e.text)
 
@@ -198,11 +204,19 @@ class PlantProcess:
             self._next_hb += _HEARTBEAT_NS
         if t_ns >= self._next_link:
             sent = [self.pubs[s].stats.sent for s in _SENSOR_STREAMS]
+            if self.opt.mode == "lockstep":  # the link is the sim-time channel: its delays
+                lat = self.side.down.stats.latency_ns[self._link_lat_mark:]
+                self._link_lat_mark = len(self.side.down.stats.latency_ns)
+            else:  # measured one-way, over the last window
+                lat = self.command_latency_ns[self._link_lat_mark:]
+                self._link_lat_mark = len(self.command_latency_ns)
             self.pub_link.put(records.encode("link", t_ns, {
                 "sent": sent, "received": [self.dec_cmd.stats.accepted],
                 "rejected": self.dec_cmd.stats.rejected_security + self.dec_cmd.stats.malformed,
-                "latency_ms": (self.command_latency_ns[-1] * 1e-6 if self.command_latency_ns else float("nan")),
-            }, component="plant", streams=[s.value for s in _SENSOR_STREAMS], received_streams=["fins"]))
+                "latency_ms": float(np.median(lat)) * 1e-6 if len(lat) else float("nan"),
+            }, component="plant", streams=[s.value for s in _SENSOR_STREAMS], received_streams=["fins"],
+                latency_clock="sim" if self.opt.mode == "lockstep" else "wall", seq=self._link_seq))
+            self._link_seq += 1
             self._next_link += _LINK_STATS_NS
 
     # meeting -----------------------------------------------------------------------------------
@@ -330,8 +344,6 @@ class PlantProcess:
 
     # report --------------------------------------------------------------------------------------
     def report(self, wall_s: float, loop_wall_s: float) -> dict:
-        import numpy as np
-
         def pct(ns):
             if not ns:
                 return {"p50": None, "p99": None, "max": None}

@@ -63,7 +63,7 @@ def test_every_entity_has_the_expected_sample_count(run):
     expected = {
         "/plant/p_TD_T": plant_records, "/plant/fin_rad": plant_records, "/plant/tension_N": plant_records,
         "/world/hose": plant_records, "/world/drogue": plant_records, "/sensors/truth/p_TD_T": plant_records,
-        "/controller/u_cmd_rad": ticks, "/controller/x_hat": ticks, "/controller/mode": ticks,
+        "/controller/u_cmd_rad": ticks, "/controller/x_hat": ticks, "/controller/fin_mode": ticks, "/controller/watchdog_mode": ticks,
         "/controller/fins/delta_fwd_rad": summary["link"]["down"]["sent"], "/controller/fins/mode": ticks,
         "/sensors/imu/f_D": accepted["imu"], "/sensors/attitude/q_TD": accepted["attitude"],
         "/sensors/dgps/p_TD_T": accepted["dgps"],
