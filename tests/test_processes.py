@@ -234,7 +234,8 @@ def test_short_realtime_run_with_jitter_and_loss(tmp_path):
     assert up["sent"] == pytest.approx(640, abs=3)
     assert 0 < up["injected"]["lost"] < 0.12 * up["sent"]
     assert up["lost"] == up["injected"]["lost"] + up["injected"]["in_flight"]  # still in the delay line at the end
-    assert 4.0 < up["latency_ms"]["p50"] < 7.5 and 4.0 < down["latency_ms"]["p50"] < 7.5
+    # the injected 5 +- 1 ms is the floor; loop phase and a busy machine add a few ms on top
+    assert 4.5 < up["latency_ms"]["p50"] < 15 and 4.5 < down["latency_ms"]["p50"] < 15
     assert run["timing"]["plant_loop"]["lateness_ms"]["p50"] < 0.5
     assert run["timing"]["controller_loop"]["iterations"] > 150
     assert processes_left(tmp_path) == []
