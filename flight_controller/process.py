@@ -232,6 +232,9 @@ class ControllerProcess:
         self.event(t_ns, "error", f"controller: {what} for {self.opt.peer_timeout_s:g} s: plant lost, stopping")
 
     def _lockstep(self) -> None:
+        import sys
+
+        sys.setswitchinterval(1e-4)  # Zenoh's callback threads get the GIL without waiting 5 ms
         wait = self.opt.peer_timeout_s
         t_k = 0
         while not self._stop.is_set():

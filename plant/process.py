@@ -267,13 +267,17 @@ class PlantProcess:
         return self.report(time.perf_counter() - t0, loop_wall)
 
     def _lockstep(self) -> None:
+        import sys
+
         side, wait_s = self.side, self.opt.peer_timeout_s
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
         for t_k in range(side.tick_ns, side.end_ns + 1, side.tick_ns):
             self.publish_samples(side.advance_to(t_k))
-            self.publish_outputs()
-            self._periodic(t_k)
             final = t_k == side.end_ns or self.stop.event.is_set()
             self.pub_step.put(self.enc.encode(StepMarker(t_k, self.frames_sent, final)))
+            # telemetry while the controller computes: the two overlap instead of queueing
+            self.publish_outputs()
+            self._periodic(t_k)
             if final:
                 if self.stop.event.is_set():
                     self.event(t_k, "warning", f"plant: stopped early by {self.stop.reason}")
