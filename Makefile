@@ -37,6 +37,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/plant_disturbed.py --json
 	$(BIN)/python benchmarks/turbulence.py
 	$(BIN)/python benchmarks/closed_loop.py --json
+	$(BIN)/python benchmarks/controller_law.py --json
 	$(BIN)/python benchmarks/zenoh_rtt.py --json
 	$(BIN)/python benchmarks/link.py --json
 	$(BIN)/python benchmarks/telemetry.py --json

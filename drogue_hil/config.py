@@ -202,11 +202,12 @@ class Link:
                                  doc="environment variable holding the command-signing key (64 hex digits)")
     signing_key_file: str = param("", doc="file holding the signing key instead ('' = use the variable)")
     key_root: str = param("drogue", doc="first chunk of every Zenoh key (keys are <key_root>/<run id>/...)")
-    realtime_spin_us: float = param(300.0, unit="us", min=0.0, max=5000.0,
+    realtime_spin_us: float = param(150.0, unit="us", min=0.0, max=5000.0,
                                     doc="realtime pacing: sleep until this long before the deadline, then spin")
-    controller_phase_us: float = param(800.0, unit="us", min=0.0, max=9000.0,
+    controller_phase_us: float = param(1500.0, unit="us", min=0.0, max=9000.0,
                                        doc="realtime: the controller ticks this long after the sensor instants, "
-                                           "so the newest IMU frame has arrived")
+                                           "so the newest IMU frame has arrived (measured here: 0.4-0.6 ms "
+                                           "typical, over 1 ms at the 10 ms instants when the plant has more to send)")
     realtime_priority: int = param(50, min=0, max=99,
                                    doc="SCHED_FIFO priority of the realtime loops (the controller one below); 0 = do not ask")
     telemetry_rate_hz: float = param(100.0, unit="Hz", min=1.0, max=1000.0,

@@ -244,11 +244,13 @@ def full_order_radius(plant: control.StateSpace, ctrl: control.StateSpace) -> fl
 
 
 def loop_margins(plant: control.StateSpace, ctrl: control.StateSpace) -> list[dict]:
-    """Gain (dB), phase (deg) and delay (ms) margins of the loop broken at each fin input.
+    """Gain (dB), phase (deg), delay (ms) and stability (disk) margins of the loop broken at each fin input.
 
     The plant is the full-order linear model (not the reduced one the gains were computed on) and
     the controller the observer-based law, so the margins are those of the loop that will fly;
     the other fin loop stays closed. ``L_i = -(u_i out of the controller) / (u_i into the plant)``.
+    The delay margin is the smallest phase margin over crossover frequency among all gain
+    crossovers; the stability margin the smallest distance of the Nyquist curve from -1.
     """
     out = []
     dt_s = plant.dt
@@ -262,12 +264,28 @@ def loop_margins(plant: control.StateSpace, ctrl: control.StateSpace) -> list[di
         B = np.vstack([Bp[:, [i]], np.zeros((nc, 1))])
         C = -np.hstack([Dc[[i]] @ Cp, Cc[[i]]])
         loop = control.ss(A, B, C, 0.0, dt_s)
-        gm, pm, _, wpc, wgc, _ = control.stability_margins(loop, returnall=False)
-        delay = (math.radians(pm) / wgc) if (wgc and np.isfinite(pm) and wgc > 0) else math.inf
-        out.append({"input": ("delta_f", "delta_a")[i],
-                    "gain_margin_db": 20 * math.log10(gm) if gm and np.isfinite(gm) else math.inf,
-                    "phase_margin_deg": float(pm), "crossover_rad_s": float(wgc) if wgc else float("nan"),
-                    "delay_margin_ms": delay * 1e3})
+        # on a dense frequency grid: with 250 states and lightly damped hose modes the polynomial
+        # method is ill-conditioned (its answer flipped with the last bits of the linearization)
+        omega = np.logspace(-2.0, math.log10(0.999 * math.pi / dt_s), 4000)
+        gms, pms, sms, wpcs, wgcs, _ = control.stability_margins(control.frd(loop, omega), returnall=True)
+        gms_db = 20 * np.log10(np.asarray(gms, dtype=float)) if len(gms) else np.array([])
+        up = gms_db[gms_db > 0]
+        down = gms_db[gms_db < 0]
+        pms, wgcs = np.asarray(pms, dtype=float), np.asarray(wgcs, dtype=float)
+        delays = np.where(wgcs > 0, np.radians(np.mod(pms, 360.0)) / np.where(wgcs > 0, wgcs, 1.0), np.inf)
+        k = int(np.argmin(delays)) if delays.size else None
+        out.append({
+            "input": ("delta_f", "delta_a")[i],
+            # the loop may be conditionally stable (the other fin loop closed leaves unstable poles
+            # in this one): then a gain *reduction* also destabilizes it
+            "open_loop_unstable_poles": int(np.sum(np.abs(np.linalg.eigvals(A)) > 1.0)),
+            "gain_margin_db": float(up.min()) if up.size else math.inf,
+            "gain_reduction_margin_db": float(down.max()) if down.size else -math.inf,
+            "phase_margin_deg": float(pms.min()) if pms.size else math.inf,
+            "crossover_rad_s": float(wgcs[k]) if k is not None else float("nan"),
+            "delay_margin_ms": float(delays[k]) * 1e3 if k is not None else math.inf,
+            "stability_margin": float(np.min(sms)) if len(sms) else math.inf,
+        })
     return out
 
 

@@ -134,6 +134,7 @@ def simulate(cfg: Config, *, control: bool = True, seed: int | None = None, dura
     s = setup_run(cfg, seed=seed, duration_s=duration_s, progress=progress, u_trim_rad=gains.u_trim_rad)
     ps = PlantSide(cfg, s, up=up or NONE, down=down or NONE)
     cs = ControllerSide(law if control else None, gains.u_trim_rad)
+    cs.warm_up()  # load the compiled law now, not inside the first timed tick
     controller_s = 0.0
     t_sim0 = time.perf_counter()
     for t_k in range(ps.tick_ns, ps.end_ns + 1, ps.tick_ns):

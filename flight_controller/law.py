@@ -19,6 +19,12 @@ binary angles). :class:`FixedLaw` is its boundary: it quantizes the float measur
 ingest, as a sensor driver would, and converts the result to floats for telemetry.
 :func:`step_error_bound` states how far the two laws can be apart after one step.
 
+The fixed-point tick runs as two compiled calls over preallocated buffers: the sensor-driver
+ingest (:func:`flight_controller.measurements.quantize_groups`, floats to Q-format integers
+exactly as ``fp.quantize``) and :func:`_core_step` (sample checks, watchdog, :func:`_tick`; integers
+only). ``FixedCore._step_reference`` and ``FixedLaw._step_reference`` are the same law on the numpy
+toolkit, the reference they are tested against bit for bit.
+
 The law is called once per period; it does not re-discretize for late or missed ticks.
 """
 
@@ -32,9 +38,11 @@ import numba
 import numpy as np
 
 from flight_controller import fixedpoint as fp
+from flight_controller import measurements as sensor_driver
+from flight_controller import watchdog as wdk
 from flight_controller.gains import TWO_PI, FixedGains, FixedGroup, Gains, GroupSpec, quantize
 from flight_controller.params import LawParams
-from flight_controller.watchdog import Mode, Verdict, Watchdog
+from flight_controller.watchdog import Mode, Verdict, Watchdog, kernel_stamp
 
 __all__ = ["Command", "FixedCore", "FixedLaw", "FloatLaw", "Mode", "RawCommand",
            "StepErrorBound", "step_error_bound"]
@@ -42,6 +50,9 @@ __all__ = ["Command", "FixedCore", "FixedLaw", "FloatLaw", "Mode", "RawCommand",
 Measurements = Mapping[str, tuple[int, np.ndarray]]
 _BAM_HALF = fp.BAM_HALF_TURN
 _BAM_MASK = fp.BAM_TURN - 1
+_MODES = tuple(Mode)  # indexed by mode code
+#: Most groups the compiled step handles (its verdicts travel as bit masks of an int64).
+_MAX_GROUPS = 62
 
 
 @dataclass(frozen=True, eq=False)
@@ -324,6 +335,56 @@ def _tick(x, du, u, A, B, C, L, K, rows, group_cfg, fuse, dev, cfg, u_trim, fail
     return xn, un, dun
 
 
+@numba.njit(cache=True)
+def _core_step(now, present, ok, stamps, y, y_trim, y_dev_max, newest_valid, last_used, timeouts,
+               failsafe_index, failsafe_timeout, x, du, u, A, B, C, L, K, rows, group_cfg, cfg, u_trim):
+    """One whole tick of :meth:`FixedCore.step` on int64: sample checks, watchdog, :func:`_tick`.
+
+    Per group ``g`` (order of the gains): ``present[g]`` it has a sample; ``ok[g]`` that sample
+    has an integer stamp and raw values of the right shape, ``y[rows[g]:rows[g+1]]`` (checked
+    here against the format and ``y_dev_max`` around ``y_trim``); ``stamps[g]`` from
+    :func:`~flight_controller.watchdog.kernel_stamp`. The watchdog arrays and the state ``x``,
+    ``du``, ``u`` are updated in place. Returns (new x, new u, mode code, bit masks of the groups
+    fused, stale and rejected).
+    """
+    n_groups = present.shape[0]
+    fuse = np.zeros(n_groups, np.bool_)
+    dev = np.zeros(C.shape[0], np.int64)
+    used, rejected = np.int64(0), np.int64(0)
+    for g in range(n_groups):
+        if not present[g]:
+            continue
+        r0, r1, y_lo, y_hi = rows[g], rows[g + 1], group_cfg[g, 2], group_cfg[g, 3]
+        valid = ok[g]
+        for i in range(r0, r1):
+            if valid and (y[i] < y_lo or y[i] > y_hi):
+                valid = False
+        for i in range(r0, r1):
+            if valid:
+                # y and y_trim are words of the format: their difference is exact in int64
+                d = _clamp(y[i] - y_trim[i], y_lo, y_hi)
+                valid = -y_dev_max[i] <= d <= y_dev_max[i]
+                dev[i] = d
+        code = wdk.offer_kernel(newest_valid, last_used, timeouts, g, stamps[g], now, valid)
+        if code == wdk.CODE_FUSE:
+            fuse[g] = True
+            used |= np.int64(1) << g
+        else:
+            for i in range(r0, r1):
+                dev[i] = 0
+            if code == wdk.CODE_REJECT:
+                rejected |= np.int64(1) << g
+    mode, stale = wdk.status_kernel(newest_valid, timeouts, failsafe_index, failsafe_timeout, now)
+    xn, un, dun = _tick(x, du, u, A, B, C, L, K, rows, group_cfg, fuse, dev, cfg, u_trim,
+                        mode == wdk.FAILSAFE_CODE)
+    for i in range(xn.shape[0]):
+        x[i] = xn[i]
+    for i in range(un.shape[0]):
+        u[i] = un[i]
+        du[i] = dun[i]
+    return xn, un, mode, used, stale, rejected
+
+
 class FixedCore:
     """The control law on integers only.
 
@@ -366,6 +427,18 @@ class FixedCore:
         self._cfg = np.array([_shift(fixed.A, xf, xf), _shift(fixed.B, duf, xf), xf.raw_min, xf.raw_max,
                               _shift(fixed.K, xf, duf), duf.raw_min, duf.raw_max,
                               self._du_max, self._max_step], dtype=np.int64)
+        self._compiled = self._compiled and len(groups) <= _MAX_GROUPS
+        # the one-call step: constant operands, and per-tick buffers the wrapper fills
+        self._name_set = frozenset(self._names)
+        self._shapes = tuple(g.y_trim.shape for g in groups)
+        self._y_trim_all = np.concatenate([g.y_trim for g in groups]).astype(np.int64)
+        self._y_dev_max_all = np.concatenate([g.y_dev_max for g in groups]).astype(np.int64)
+        self._present = np.zeros(len(groups), dtype=np.bool_)
+        self._ok = np.zeros(len(groups), dtype=np.bool_)
+        self._stamps = np.zeros(len(groups), dtype=np.int64)
+        self._y_raw = np.zeros(self._C_all.shape[0], dtype=np.int64)
+        self._slices = tuple(slice(int(r0), int(r1)) for r0, r1 in zip(self._rows[:-1], self._rows[1:]))
+        self._mask_names: dict[int, tuple[str, ...]] = {}
 
     def reset(self) -> None:
         """Start-up state: estimate at trim, command at trim, no samples seen (FAILSAFE)."""
@@ -406,22 +479,6 @@ class FixedCore:
             return None
         return dev
 
-    def _deviation_checked(self, g: FixedGroup, y) -> np.ndarray | None:
-        """:meth:`_deviation` with fewer array operations (same verdicts, same values)."""
-        if y is None:
-            return None
-        try:
-            y = fp.as_int_array(y, "measurement")
-        except TypeError:
-            return None
-        if y.shape != g.y_trim.shape or np.any((y < g.y_fmt.raw_min) | (y > g.y_fmt.raw_max)):
-            return None
-        # y and y_trim are words of y_fmt: their difference is exact in int64
-        dev = np.clip(y - g.y_trim, g.y_fmt.raw_min, g.y_fmt.raw_max)
-        if np.any((dev > g.y_dev_max) | (dev < -g.y_dev_max)):
-            return None
-        return dev
-
     def step(self, now_ns: int, measurements: Mapping[str, tuple[int, np.ndarray | None]]) -> RawCommand:
         """Run one tick on raw integer measurements.
 
@@ -435,30 +492,49 @@ class FixedCore:
         """
         if not self._compiled:
             return self._step_reference(now_ns, measurements)
-        wd = self._watchdog
-        now = wd.begin_tick(now_ns)
-        _unknown_groups(measurements, self._names)
-        fuse = np.zeros(len(self._groups), dtype=np.bool_)
-        dev_all = np.zeros(self._C_all.shape[0], dtype=np.int64)
-        used, rejected = [], []
-        for i, g in enumerate(self._groups):
-            if g.name not in measurements:
+        now = self._watchdog.begin_tick(now_ns)
+        if not self._name_set.issuperset(measurements):
+            _unknown_groups(measurements, self._names)
+        present, ok, y_raw = self._present, self._ok, self._y_raw
+        for i, name in enumerate(self._names):
+            present[i] = name in measurements
+            if not present[i]:
                 continue
-            sample_ns, y = measurements[g.name]
-            dev = self._deviation_checked(g, y)
-            verdict = wd.offer(i, sample_ns, now, dev is not None)
-            if verdict is Verdict.FUSE:
-                fuse[i] = True
-                dev_all[self._rows[i]:self._rows[i + 1]] = dev
-                used.append(g.name)
-            elif verdict is Verdict.REJECT:
-                rejected.append(g.name)
-        mode, stale = wd.status(now)
-        x, u, du = _tick(self._x, self._du, self._u, self._A.raw, self._B.raw, self._C_all,
-                         self._L_all, self._K.raw, self._rows, self._group_cfg, fuse, dev_all,
-                         self._cfg, self._u_trim, mode is Mode.FAILSAFE)
-        self._x, self._u, self._du = x, u, du
-        return RawCommand(now, u.copy(), mode, x.copy(), tuple(used), stale, tuple(rejected))
+            sample_ns, y = measurements[name]
+            stamp = wdk.as_ns(sample_ns)
+            good = stamp is not None and y is not None
+            if good:
+                try:
+                    y = fp.as_int_array(y, "measurement")
+                except TypeError:
+                    good = False
+            if good and y.shape == self._shapes[i]:
+                y_raw[self._slices[i]] = y
+            else:
+                good = False
+            ok[i] = good
+            self._stamps[i] = 0 if stamp is None else kernel_stamp(stamp, now)
+        return self._step_packed(now)
+
+    def _step_packed(self, now: int) -> RawCommand:
+        """The compiled tick on the samples the caller put into the per-tick buffers
+        (``_present``, ``_ok``, ``_stamps``, ``_y_raw``; see :func:`_core_step`)."""
+        wd = self._watchdog
+        x, u, mode, used, stale, rejected = _core_step(
+            now, self._present, self._ok, self._stamps, self._y_raw, self._y_trim_all,
+            self._y_dev_max_all, wd.newest_valid_ns, wd.last_used_ns, wd.timeouts, wd.failsafe_index,
+            wd.failsafe_timeout_ns, self._x, self._du, self._u, self._A.raw, self._B.raw, self._C_all,
+            self._L_all, self._K.raw, self._rows, self._group_cfg, self._cfg, self._u_trim)
+        return RawCommand(now, u, _MODES[mode], x, self._names_in(used), self._names_in(stale),
+                          self._names_in(rejected))
+
+    def _names_in(self, mask: int) -> tuple[str, ...]:
+        """Names of the groups whose bit is set in ``mask``, in correction order (memoized)."""
+        names = self._mask_names.get(mask)
+        if names is None:
+            names = tuple(n for i, n in enumerate(self._names) if (mask >> i) & 1)
+            self._mask_names[mask] = names
+        return names
 
     def _step_reference(self, now_ns: int, measurements: Mapping[str, tuple[int, np.ndarray | None]]) -> RawCommand:
         """:meth:`step` on the numpy toolkit (exact for any gains; the compiled tick's reference).
@@ -515,6 +591,13 @@ class FixedLaw:
         self.params = params
         self.core = FixedCore(fixed, params)
         self._groups = {g.name: g for g in fixed.groups}
+        # sensor-driver buffers of the compiled step (floats stay here, outside the core)
+        self._y = np.zeros(self.core._y_raw.shape, dtype=np.float64)
+        self._scale = np.array([math.ldexp(1.0, g.y_fmt.frac_bits) for g in fixed.groups])
+        self._raw_lo = np.array([g.y_fmt.raw_min for g in fixed.groups], dtype=np.int64)
+        self._raw_hi = np.array([g.y_fmt.raw_max for g in fixed.groups], dtype=np.int64)
+        self._x_lsb = fixed.x_fmt.lsb
+        self._rad_per_bam = math.ldexp(2.0 * math.pi, -fp.BAM_BITS)
 
     @classmethod
     def from_gains(cls, gains: Gains, params: LawParams = LawParams()) -> FixedLaw:
@@ -550,10 +633,48 @@ class FixedLaw:
         return fp.quantize(y, g.y_fmt)
 
     def step(self, now_ns: int, measurements: Measurements) -> Command:
-        """Run one tick (arguments as :meth:`FloatLaw.step`)."""
+        """Run one tick (arguments as :meth:`FloatLaw.step`).
+
+        Ingest and the whole integer tick each run as one compiled call; the result is
+        bit-identical to :meth:`_step_reference`.
+        """
+        core = self.core
+        if not core._compiled:
+            return self._step_reference(now_ns, measurements)
+        if not core._name_set.issuperset(measurements):
+            _unknown_groups(measurements, core._names)
+        present, ok, y_buf, shapes, slices = core._present, core._ok, self._y, core._shapes, core._slices
+        offered = []
+        for i, name in enumerate(core._names):
+            if name not in measurements:
+                present[i] = False
+                continue
+            present[i] = True
+            sample_ns, y = measurements[name]
+            try:
+                y = np.asarray(y, dtype=np.float64)
+            except (TypeError, ValueError):
+                y = None
+            good = y is not None and y.shape == shapes[i]
+            if good:
+                y_buf[slices[i]] = y
+            offered.append((i, wdk.as_ns(sample_ns), good))
+        now = core._watchdog.begin_tick(now_ns)
+        for i, stamp, good in offered:
+            ok[i] = good and stamp is not None
+            if stamp is not None:
+                core._stamps[i] = kernel_stamp(stamp, now)
+        sensor_driver.quantize_groups(y_buf, core._rows, ok, self._scale, self._raw_lo, self._raw_hi,
+                                      core._y_raw)
+        rc = core._step_packed(now)
+        return Command(now, rc.u_bam * self._rad_per_bam, rc.u_bam, rc.mode, rc.x_raw * self._x_lsb,
+                       rc.used, rc.stale, rc.rejected)
+
+    def _step_reference(self, now_ns: int, measurements: Measurements) -> Command:
+        """:meth:`step` on numpy: :meth:`_ingest` and :meth:`FixedCore._step_reference`."""
         _unknown_groups(measurements, tuple(self._groups))
         raw = {name: (t, self._ingest(name, y)) for name, (t, y) in measurements.items()}
-        rc = self.core.step(now_ns, raw)
+        rc = self.core._step_reference(now_ns, raw)
         return Command(rc.t_ns, fp.bam_to_rad(rc.u_bam), rc.u_bam, rc.mode,
                        fp.to_float(rc.x_raw, self.fixed.x_fmt), rc.used, rc.stale, rc.rejected)
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 
@@ -43,3 +44,47 @@ class MeasurementLatch:
 
     def snapshot(self) -> dict[str, tuple[int, np.ndarray]]:
         return dict(self.latest)
+
+
+# ----------------------------------------------------------------------------- sensor-driver ingest
+
+
+@numba.njit(cache=True)
+def quantize_groups(y, rows, ok, scale, raw_lo, raw_hi, out):
+    """Float samples to raw Q-format integers, per group, as :func:`fixedpoint.quantize` does.
+
+    The fixed-point law's sensor-driver boundary (the one place of its tick with floats).
+
+    Parameters
+    ----------
+    y : ndarray of float64, shape (M,)
+        The groups' samples stacked; group ``g`` owns ``y[rows[g]:rows[g+1]]``.
+    rows : ndarray of int64, shape (G+1,)
+    ok : ndarray of bool, shape (G,)
+        In: the group has a sample of the right shape. Out: and every value of it is finite
+        (a non-finite sample is invalid, as in ``FixedLaw``'s ingest).
+    scale : ndarray of float64, shape (G,)
+        ``2**frac_bits`` of each group's format (exact: scaling by it is ``ldexp``).
+    raw_lo, raw_hi : ndarray of int64, shape (G,)
+        Each format's raw range: values saturate into it.
+    out : ndarray of int64, shape (M,)
+        Raw samples of the groups left ``ok`` (others untouched).
+    """
+    for g in range(ok.shape[0]):
+        if not ok[g]:
+            continue
+        for i in range(rows[g], rows[g + 1]):
+            if not np.isfinite(y[i]):
+                ok[g] = False
+        if not ok[g]:
+            continue
+        lo, hi = np.float64(raw_lo[g]), np.float64(raw_hi[g])
+        for i in range(rows[g], rows[g + 1]):
+            v = min(max(y[i] * scale[g], lo), hi)  # |v| <= 2**31: exact conversions below
+            whole = np.int64(v)  # truncates towards zero
+            frac = v - np.float64(whole)  # exact
+            if frac >= 0.5:
+                whole += 1
+            elif frac <= -0.5:
+                whole -= 1
+            out[i] = whole

@@ -1,10 +1,13 @@
 """The numba decorators for physics kernels.
 
-Fast-math without the no-NaN/no-Inf assumptions: LLVM may reassociate, contract to FMA and use
-approximate reciprocals and functions, but NaN and Inf keep their meaning. (With the full
-``fastmath=True`` set, NaN checks in functions inlined into a kernel, such as the gust lookup's,
-are folded away.) ``error_model='numpy'`` drops Python's zero-division checks from the hot loops
-(a zero divisor gives inf/NaN, which the callers' finiteness checks catch).
+No fast-math: IEEE semantics, so a run is reproducible bit for bit in every process. With
+fast-math flags (reassociation, FMA contraction, approximate functions) the code LLVM emits for a
+kernel depended on what was compiled in the same process and what came from numba's cache: a
+cold-cache process and a warm one gave different trajectories from the same seed, which broke the
+lockstep-equals-in-process promise. Measured cost of going without: 126 vs 128-138x real time on
+the freestream plant step, 75 vs 82x with all disturbances. ``error_model='numpy'`` drops Python's
+zero-division checks from the hot loops (a zero divisor gives inf/NaN, which the callers'
+finiteness checks catch).
 
 ``inline_kernel`` is ``kernel`` inlined into its numba callers (at the numba-IR level): the pieces
 of the right-hand side use it, because a compiled call passes every array of its arguments by value
@@ -27,7 +30,7 @@ editing a kernel, clear the cache (``make clean-cache``) or set NUMBA_CACHE_DIR 
 
 from numba import njit
 
-FASTMATH = frozenset({"nsz", "arcp", "contract", "afn", "reassoc"})
+FASTMATH = frozenset()  # see the module docstring: reproducibility across processes
 
 kernel = njit(cache=True, fastmath=set(FASTMATH), error_model="numpy", _nrt=True)
 inline_kernel = njit(cache=True, fastmath=set(FASTMATH), error_model="numpy", inline="always", _nrt=True)

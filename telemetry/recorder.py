@@ -507,6 +507,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--key-env", default=DEFAULT_KEY_ENV, metavar="VAR",
                    help=f"environment variable holding the signing key as hex (default {DEFAULT_KEY_ENV})")
     p.add_argument("--flush-s", type=float, default=FLUSH_PERIOD_S, help="flush period, s (default 0.5)")
+    p.add_argument("--sched", choices=("idle", "other"), default="idle",
+                   help="idle (default): SCHED_IDLE, the recorder runs only on CPU time the loops leave "
+                        "over; other: normal scheduling (with --nice)")
     p.add_argument("--nice", type=int, default=NICE, metavar="N",
                    help=f"raise the process's niceness by N (default {NICE}): the recorder is a sink and "
                         "should yield the CPU to the paced plant and controller loops; 0 keeps it")
@@ -536,6 +539,12 @@ def main(argv: list[str] | None = None) -> int:
         return fail(f"--nice must be >= 0 (the recorder never takes priority), got {args.nice}")
     if args.nice:
         os.nice(args.nice)
+    if args.sched == "idle" and hasattr(os, "SCHED_IDLE"):
+        # before the Zenoh session exists, so its threads inherit it
+        try:
+            os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+        except OSError as e:
+            print(f"drogue-hil record: SCHED_IDLE refused ({e.strerror}); running niced only", file=sys.stderr)
     key = None
     if os.environ.get(args.key_env):
         try:

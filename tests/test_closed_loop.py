@@ -48,6 +48,7 @@ def test_design_is_stable_with_margins(tmp_path):
     assert np.max(np.abs(r.closed_loop_eigenvalues)) < 1.0
     for m in r.margins:
         assert m["gain_margin_db"] > 6.0 and m["phase_margin_deg"] > 30.0
+        assert m["stability_margin"] > 0.3 and 20.0 < m["delay_margin_ms"] < 1e4
     assert r.checks["reduced_dc_gain_error"] < 1e-6
     # the reduced-order controller on the full linear plant with servos: stable
     assert r.checks["full_order_closed_loop_radius"] < 1.0

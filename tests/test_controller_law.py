@@ -425,9 +425,13 @@ def test_fixed_path_uses_no_floating_point():
     # 2. state: the core holds no float anywhere (gains, formats, parameters, watchdog)
     core = FixedLaw(FIXED, PARAMS_TEST).core
     assert _floats_reachable(core) == []
-    # 3. run time: every array in the core and in its inputs fails on any float operation
-    for name, value in list(vars(core).items()):
-        setattr(core, name, _trap(value))
+    # 3. run time: every array in the core and in its inputs fails on any float operation, both
+    #    on the compiled step and on the numpy toolkit path (where the trap sees the arithmetic;
+    #    the compiled kernels' code is checked in test_compiled_kernels_use_no_floating_point)
+    reference = FixedLaw(FIXED, PARAMS_TEST).core
+    for c in (core, reference):
+        for name, value in list(vars(c).items()):
+            setattr(c, name, _trap(value))
     A, B = synthetic_plant()
     x = np.array([0.1, -0.06, 0.05, 0.0, 0.02, -0.01, 0.0, 0.0])
     modes = set()
@@ -439,8 +443,9 @@ def test_fixed_path_uses_no_floating_point():
         raw = {name: (t, _trap(fp.quantize(y, g.y_fmt)))
                for g in FIXED.groups for name, (t, y) in measurements(GAINS, x, k, now, skip).items()
                if name == g.name}
-        rc = core.step(now, raw)
-        _check_no_float(tuple(rc), "in the returned command")
+        rc, rr = core.step(now, raw), reference._step_reference(now, raw)
+        _check_no_float((tuple(rc), tuple(rr)), "in the returned command")
+        _assert_same(rc, rr)
         modes.add(rc.mode)
         x = A @ x + B @ angle_diff(fp.bam_to_rad(np.asarray(rc.u_bam)), GAINS.u_trim_rad)
     assert FloatTrap.calls > 1000  # the trap really sat in the arithmetic
@@ -647,22 +652,47 @@ def test_gains_that_could_overflow_int64_take_the_exact_toolkit_path():
     np.testing.assert_array_equal(rc.x_raw, np.full(8, xf.raw_max))  # saturated, not wrapped
 
 
+def _integer_kernels():
+    """Every compiled function of the integer core (law and watchdog modules)."""
+    return [v for module in (law_module, watchdog_module) for v in vars(module).values()
+            if hasattr(v, "py_func") and hasattr(v, "inspect_llvm")]
+
+
+def _fresh_llvm(kernel, *args) -> list[str]:
+    """LLVM IR of a private, uncached copy of ``kernel`` compiled for ``args`` (numba cannot
+    inspect code it loaded from its disk cache, and cached callees are linked as object code,
+    so every kernel is compiled and scanned on its own)."""
+    fresh = numba.njit(cache=False)(kernel.py_func)
+    fresh(*args)
+    return list(fresh.inspect_llvm().values())
+
+
 def test_compiled_kernels_use_no_floating_point():
-    kernels = [v for v in vars(law_module).values() if hasattr(v, "py_func") and hasattr(v, "inspect_llvm")]
-    assert law_module._tick in kernels and len(kernels) >= 3
+    kernels = _integer_kernels()
+    assert law_module._tick in kernels and law_module._core_step in kernels and len(kernels) >= 5
+    assert watchdog_module.offer_kernel in kernels and watchdog_module.status_kernel in kernels
     core = FixedCore(FIXED, PARAMS_TEST)
-    core.step(0, {})  # compiles _tick for the argument types the core really passes
+    core.step(0, {})  # compiles the step for the argument types the core really passes
     for kernel in kernels:
         assert float_operations(kernel.py_func) == [], kernel.__name__
-    for sig in law_module._tick.signatures:
+    assert law_module._core_step.signatures
+    for sig in law_module._core_step.signatures:
         for arg in sig:
             dtype = getattr(arg, "dtype", arg)
             assert isinstance(dtype, (numba.types.Integer, numba.types.Boolean)), (sig, arg)
-    # compile a private, uncached copy: numba cannot inspect code it loaded from its disk cache
-    fresh = numba.njit(cache=False)(law_module._tick.py_func)
-    for sig in law_module._tick.signatures:
-        fresh.compile(sig)
-    irs = list(fresh.inspect_llvm().values())
+    wd, n_groups = core._watchdog, len(FIXED.groups)
+    fuse, dev = np.ones(n_groups, dtype=np.bool_), np.zeros(core._C_all.shape[0], dtype=np.int64)
+    state = (core._x.copy(), core._du.copy(), core._u.copy())
+    tick_args = (*state, core._A.raw, core._B.raw, core._C_all, core._L_all, core._K.raw, core._rows,
+                 core._group_cfg, fuse, dev, core._cfg, core._u_trim, False)
+    step_args = (TICK_NS, core._present, core._ok, core._stamps, core._y_raw, core._y_trim_all,
+                 core._y_dev_max_all, wd.newest_valid_ns.copy(), wd.last_used_ns.copy(), wd.timeouts,
+                 wd.failsafe_index, wd.failsafe_timeout_ns, *state, *tick_args[3:10], core._cfg,
+                 core._u_trim)
+    irs = (_fresh_llvm(law_module._tick, *tick_args) + _fresh_llvm(law_module._core_step, *step_args)
+           + _fresh_llvm(watchdog_module.offer_kernel, wd.newest_valid_ns.copy(), wd.last_used_ns.copy(),
+                         wd.timeouts, 0, 5, TICK_NS, True)
+           + _fresh_llvm(watchdog_module.status_kernel, wd.newest_valid_ns, wd.timeouts, 0, 7, TICK_NS))
     assert irs and all("define" in ir for ir in irs)  # real IR, so the scan below can fail
     for ir in irs:
         for op in ("fadd", "fsub", "fmul", "fdiv", "sitofp", "uitofp", "fptosi", "fptoui", "fcmp"):

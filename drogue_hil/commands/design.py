@@ -61,7 +61,9 @@ def human(r: dict) -> str:
              "  closed-loop |z|: " + ", ".join(f"{a:.3g}" for a in r["closed_loop_eigenvalues_abs"]),
              f"  stable: {r['closed_loop_stable']}"]
     for m in r["margins"]:
-        lines.append(f"  loop at {m['input']}: gain margin {m['gain_margin_db']:.1f} dB, phase margin "
-                     f"{m['phase_margin_deg']:.1f} deg at {m['crossover_rad_s']:.1f} rad/s, delay margin {m['delay_margin_ms']:.1f} ms")
+        lines.append(f"  loop at {m['input']} (other closed, {m['open_loop_unstable_poles']} unstable open-loop poles): "
+                     f"gain margin +{m['gain_margin_db']:.1f} / {m['gain_reduction_margin_db']:.1f} dB, phase margin "
+                     f"{m['phase_margin_deg']:.1f} deg, delay margin {m['delay_margin_ms']:.1f} ms at {m['crossover_rad_s']:.1f} rad/s, "
+                     f"stability margin {m['stability_margin']:.2f}")
     lines.append(f"  checks: {r['checks']}")
     return "\n".join(lines)

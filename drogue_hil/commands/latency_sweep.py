@@ -97,12 +97,14 @@ def run(args) -> dict:
         "measured_unstable_one_way_latency_ms": first_unstable,
         "explanation": (
             "The delay margin is the extra loop delay the linear loop tolerates, broken at the weaker "
-            "fin input with the other closed; one-way latency L on both links adds 2L. The plant "
-            "measures differently: the rate limiter (4 deg per tick) and the +-45 deg command "
-            "saturation bound a growing oscillation into a limit cycle, the observer fuses late "
-            "samples at their own stamps (what arrives after its timeout is ignored), and the "
-            "measured limit is where the growth crosses the threshold, not where a pole crosses the "
-            "unit circle."),
+            "fin input with the other closed; one-way latency L on both links adds 2L. Measured and "
+            "predicted differ because (1) part of the uplink latency hits the DGPS group, whose own "
+            "50 ms sensor latency the design already carries, and the slow position loop is not the "
+            "one that crosses over; (2) the rate limiter (4 deg per tick) and the +-45 deg command "
+            "bounds a growing oscillation into a limit cycle, so the measured limit is where the "
+            "growth crosses the threshold; (3) beyond the attitude and rate groups' 50 ms timeout the "
+            "watchdog stops fusing them (DEGRADED): the observer runs on DGPS alone, a slower loop "
+            "that is stable again at large latencies."),
     }
 
 
