@@ -202,7 +202,7 @@ def _loop(d: dict | None) -> dict | None:
         return None
     return {"lateness_p99_ms": d["lateness_ms"]["p99"], "lateness_max_ms": d["lateness_ms"]["max"],
             "period_jitter_p99_ms": d["period_jitter_ms"]["p99"],
-            "deadline_misses": d["deadline_misses"] - d.get("startup_misses", 0),
+            "deadline_misses": d["deadline_misses"],  # start-up misses are counted apart (link.clock)
             "miss_threshold_ms": d["miss_threshold_ms"], "iterations": d["iterations"]}
 
 
