@@ -29,11 +29,10 @@ Quat = tuple[float, float, float, float]
 
 def _vec(name: str, value, n: int) -> tuple[float, ...]:
     try:
-        # tolist() turns an array into Python floats in one call (the generator costs ~1 us a value)
-        out = tuple(value.tolist()) if hasattr(value, "tolist") else tuple(float(v) for v in value)
-        if any(not isinstance(v, float) for v in out):
-            out = tuple(float(v) for v in out)
-    except TypeError:
+        # tolist() turns an array into Python floats in one call; map(float) is the cheapest way
+        # to make every element a float (this runs for every vector of every sample)
+        out = tuple(map(float, value.tolist() if hasattr(value, "tolist") else value))
+    except (TypeError, ValueError):
         raise TypeError(f"{name} must be a sequence of {n} floats, got {value!r}") from None
     if len(out) != n:
         raise ValueError(f"{name} must have {n} components, got {len(out)}")
