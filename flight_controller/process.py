@@ -218,6 +218,9 @@ class ControllerProcess:
         t0 = time.perf_counter()
         self._last_plant_ns = None
         self.side.warm_up()
+        if self.opt.mode == "realtime":
+            gc.collect()  # the first full collection takes ~100 ms: before the plant's clock starts
+            gc.freeze()
         self.meet()
         if self.opt.mode == "lockstep":
             self._lockstep()
@@ -262,8 +265,6 @@ class ControllerProcess:
         import sys
 
         sys.setswitchinterval(1e-4)  # see plant.process: let Zenoh's threads have the GIL promptly
-        gc.collect()
-        gc.freeze()
         gc.disable()  # see plant.process.quiet_gc (not imported: the controller stands alone)
         try:
             self._realtime_loop()

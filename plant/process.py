@@ -81,13 +81,18 @@ def log_line(text: str) -> None:
     sys.stderr.flush()
 
 
+def prepare_gc() -> None:
+    """Collect and freeze everything built during set-up, before any loop runs."""
+    gc.collect()
+    gc.freeze()
+
+
 @contextlib.contextmanager
 def quiet_gc():
     """No cyclic garbage collection inside a realtime loop: a full collection stalls it for
     milliseconds, and the loop makes no reference cycles worth collecting. Setup objects are
-    frozen out of the collector's view; collection resumes afterwards."""
-    gc.collect()
-    gc.freeze()
+    frozen out of the collector's view (call :func:`prepare_gc` before the peers meet: the first
+    full collection of a big process takes ~100 ms); collection resumes afterwards."""
     gc.disable()
     try:
         yield
@@ -250,6 +255,8 @@ class PlantProcess:
     # loops ---------------------------------------------------------------------------------------
     def run(self) -> dict:
         t0 = time.perf_counter()
+        if self.opt.mode == "realtime":
+            prepare_gc()
         self.meet()
         log_line(f"met the controller{' and the recorder' if self.opt.wait_for_recorder else ''}: "
                  f"running {self.side.end_ns * 1e-9:g} s ({self.opt.mode})")
