@@ -8,7 +8,19 @@ from dataclasses import dataclass
 import numpy as np
 
 from plant.atmosphere import AtmosphereState, isa
-from plant.drogue import AERO_COEFFICIENTS, AERO_DRAG_AREA, N_COEF, CD0, CL_A, CM_A, CY_B, CN_B, CM_Q, CN_R, CL_P
+from plant.drogue import (
+    AERO_COEFFICIENTS,
+    AERO_DRAG_AREA,
+    CD0,
+    CL_A,
+    CL_P,
+    CM_A,
+    CM_Q,
+    CN_B,
+    CN_R,
+    CY_B,
+    N_COEF,
+)
 from plant.environment import Environment, freestream
 from plant.model import HoseDrogueModel, build_model
 

@@ -5,7 +5,15 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .commands import controller, design, equilibrium, latency_sweep, plant, run, simulate
+from .commands import (
+    controller,
+    design,
+    equilibrium,
+    latency_sweep,
+    plant,
+    run,
+    simulate,
+)
 from .output import emit_json
 from .schema import ConfigError
 

@@ -256,7 +256,7 @@ def loop_margins(plant: control.StateSpace, ctrl: control.StateSpace) -> list[di
     dt_s = plant.dt
     Ap, Bp, Cp = (np.asarray(x) for x in (plant.A, plant.B, plant.C))
     Ac, Bc, Cc, Dc = (np.asarray(x) for x in (ctrl.A, ctrl.B, ctrl.C, ctrl.D))
-    npl, nc, nu = Ap.shape[0], Ac.shape[0], Bp.shape[1]
+    nc, nu = Ac.shape[0], Bp.shape[1]
     for i in range(nu):
         j = [k for k in range(nu) if k != i]
         # states (x_plant, x_ctrl); input: u_i into the plant; output: the controller's u_i
@@ -267,7 +267,7 @@ def loop_margins(plant: control.StateSpace, ctrl: control.StateSpace) -> list[di
         # on a dense frequency grid: with 250 states and lightly damped hose modes the polynomial
         # method is ill-conditioned (its answer flipped with the last bits of the linearization)
         omega = np.logspace(-2.0, math.log10(0.999 * math.pi / dt_s), 4000)
-        gms, pms, sms, wpcs, wgcs, _ = control.stability_margins(control.frd(loop, omega), returnall=True)
+        gms, pms, sms, _, wgcs, _ = control.stability_margins(control.frd(loop, omega), returnall=True)
         gms_db = 20 * np.log10(np.asarray(gms, dtype=float)) if len(gms) else np.array([])
         up = gms_db[gms_db > 0]
         down = gms_db[gms_db < 0]

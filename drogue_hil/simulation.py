@@ -12,21 +12,18 @@ Set-up of a run, in one place:
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
-from plant.environment import Environment, hold_steady_fields, make_environment
+from plant.environment import Environment, make_environment
 from plant.equilibrium import Equilibrium, solve_equilibrium
-from plant.plant import Plant
 from plant.turbulence import dryden_params, make_gust_track
 
 from .assembly import FlightCondition, flight_condition, model_from_config
 from .config import Config, config_relative
 from .flowfields import fresh_arrays, load_field
-from .metrics import deviation_metrics, trajectory_digest
 
 # gust track margin: stations up to this far forward of the drogue (whole hose plus margin)
 _GUST_MARGIN_M = 60.0

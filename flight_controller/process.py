@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from link import records
-from link.clock import Pacer, realtime_scheduling
+from link.clock import Pacer, percentiles_ms, realtime_scheduling
 from link.impairments import NONE, LinkProfile
 from link.keys import Keys
 from link.messages import Decoder, Encoder, Stream
@@ -311,13 +311,6 @@ class ControllerProcess:
 
     # report --------------------------------------------------------------------------------------
     def report(self, wall_s: float) -> dict:
-        def pct(ns):
-            if not ns:
-                return {"p50": None, "p99": None, "max": None}
-            a = np.asarray(ns, dtype=float) / 1e6
-            p50, p99 = np.percentile(a, [50, 99])
-            return {"p50": float(p50), "p99": float(p99), "max": float(a.max())}
-
         dec = {k.rsplit("/", 1)[-1]: d.stats for k, d in self.decoders.items()}
         return {
             "mode": self.opt.mode,
@@ -331,8 +324,8 @@ class ControllerProcess:
             "accepted": {k: s.accepted for k, s in dec.items()},
             "rejected_frames": sum(s.malformed + s.rejected_security for s in dec.values()),
             "lost_frames": {k: s.lost for k, s in dec.items()},
-            "sensor_latency_ms": pct(self.sensor_latency_ns),
-            "sensor_to_command_ms": pct(self.sensor_to_command_ns),
+            "sensor_latency_ms": percentiles_ms(self.sensor_latency_ns),
+            "sensor_to_command_ms": percentiles_ms(self.sensor_to_command_ns),
             # median: the first ticks of a fresh process include loading the compiled law
             "controller_tick_us": float(np.median(self.compute_ns) / 1e3) if self.compute_ns else None,
             "controller_modes": dict(sorted(self.side.mode_ticks.items())),

@@ -42,6 +42,15 @@ def realtime_scheduling(priority: int = 50) -> str:
         return f"refused: {e.strerror or e}"
 
 
+def percentiles_ms(values_ns) -> dict:
+    """``{"p50", "p99", "max"}`` in ms of a sequence of int ns (all None when it is empty)."""
+    if not len(values_ns):
+        return {"p50": None, "p99": None, "max": None}
+    a = np.asarray(values_ns, dtype=float) / 1e6
+    p50, p99 = np.percentile(a, [50, 99])
+    return {"p50": float(p50), "p99": float(p99), "max": float(a.max())}
+
+
 @dataclass
 class LoopStats:
     """Timing of a paced loop: lateness and period per iteration (int ns), deadline misses.
@@ -77,16 +86,9 @@ class LoopStats:
 
     def as_dict(self) -> dict:
         """``lateness_ms`` and ``period_jitter_ms`` (|period - nominal|) as {p50, p99, max}, misses."""
-        def pct(values) -> dict:
-            if not len(values):
-                return {"p50": None, "p99": None, "max": None}
-            a = np.frombuffer(values, dtype=np.int64) / 1e6
-            p50, p99 = np.percentile(a, [50, 99])
-            return {"p50": float(p50), "p99": float(p99), "max": float(a.max())}
-
         jitter = array("q", (abs(p - self.period_ns) for p in self.actual_period_ns))
         return {"iterations": len(self.lateness_ns), "period_ms": self.period_ns / 1e6,
-                "lateness_ms": pct(self.lateness_ns), "period_jitter_ms": pct(jitter),
+                "lateness_ms": percentiles_ms(self.lateness_ns), "period_jitter_ms": percentiles_ms(jitter),
                 "deadline_misses": self.misses, "miss_threshold_ms": self.miss_ns / 1e6,
                 "startup_misses": self.startup_misses, "warmup_ms": self.warmup_ns / 1e6,
                 "worst_miss_ms": self.worst_miss_ns / 1e6,

@@ -20,16 +20,16 @@ from __future__ import annotations
 
 import contextlib
 import gc
-
-import numpy as np
 import os
 import signal
 import threading
 import time
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from link import records
-from link.clock import Pacer, realtime_scheduling
+from link.clock import Pacer, percentiles_ms, realtime_scheduling
 from link.impairments import NONE, LinkProfile
 from link.keys import Keys
 from link.messages import Decoder, Encoder, Stream, stream_of
@@ -355,13 +355,6 @@ class PlantProcess:
 
     # report --------------------------------------------------------------------------------------
     def report(self, wall_s: float, loop_wall_s: float) -> dict:
-        def pct(ns):
-            if not ns:
-                return {"p50": None, "p99": None, "max": None}
-            a = np.asarray(ns, dtype=float) / 1e6
-            p50, p99 = np.percentile(a, [50, 99])
-            return {"p50": float(p50), "p99": float(p99), "max": float(a.max())}
-
         side = self.side
         summary = side.summary()
         up_lost_wall = sum(p.stats.lost for p in self.pubs.values())
@@ -383,8 +376,8 @@ class PlantProcess:
             else {k: sum(p.stats.as_dict()[k] for p in self.pubs.values())
                   for k in ("sent", "delivered", "lost", "duplicated", "reordered", "in_flight")},
             "down_injected": side.down.stats.as_dict(),
-            "command_latency_ms": pct(self.command_latency_ns),
-            "command_applied_ms": pct(self.applied_after_ns),
+            "command_latency_ms": percentiles_ms(self.command_latency_ns),
+            "command_applied_ms": percentiles_ms(self.applied_after_ns),
             "decoder": self.dec_cmd.stats.as_dict(),
             "rejected_commands": self.dec_cmd.stats.rejected_security,
             "malformed_commands": self.dec_cmd.stats.malformed,

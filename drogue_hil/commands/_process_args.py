@@ -46,7 +46,7 @@ def scenario_config(args) -> Config:
         if not args.duration > 0:
             raise ValueError(f"--duration must be positive, got {args.duration}")
         cfg = dataclasses.replace(cfg, scenario=dataclasses.replace(cfg.scenario, duration_s=args.duration))
-    if args.mode is not None:
+    if getattr(args, "mode", None) is not None:
         cfg = dataclasses.replace(cfg, link=dataclasses.replace(cfg.link, mode=args.mode))
     return cfg
 

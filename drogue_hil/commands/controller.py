@@ -10,8 +10,15 @@ from __future__ import annotations
 import argparse
 import os
 
-from ._process_args import (DEFAULT_ENDPOINT, add_link_args, add_process_args, add_scenario_args,
-                            progress_printer, scenario_config, write_report)
+from ._process_args import (
+    DEFAULT_ENDPOINT,
+    add_link_args,
+    add_process_args,
+    add_scenario_args,
+    progress_printer,
+    scenario_config,
+    write_report,
+)
 
 
 def add_parser(sub) -> None:

@@ -13,9 +13,16 @@ from plant.atmosphere import FT_TO_M, KT_TO_MPS
 from plant.equilibrium import Equilibrium, solve_equilibrium
 
 from ..assembly import environment_from_config, flight_condition, model_from_config
-from ..config import Config, Flight, Hose, load_config, resolve_config_path, resolve_scenario_path
-from ..schema import checked
+from ..config import (
+    Config,
+    Flight,
+    Hose,
+    load_config,
+    resolve_config_path,
+    resolve_scenario_path,
+)
 from ..output import Progress
+from ..schema import checked
 
 SWEEP_SPEEDS_KT = tuple(range(170, 311, 20))
 SWEEP_ALTITUDES_FT = (7500.0, 25000.0)

@@ -10,7 +10,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ._process_args import DEFAULT_SCENARIO, add_link_args, add_scenario_args, scenario_config, write_report
+from ._process_args import (
+    add_link_args,
+    add_scenario_args,
+    scenario_config,
+    write_report,
+)
 
 
 def add_parser(sub) -> None:

@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 from pathlib import Path
 
 import numpy as np
 
-from ..config import load_config, resolve_scenario_path
 from ..simulation import simulate
+from ._process_args import scenario_config
 
 DEFAULT_SCENARIO = "combined"
 
@@ -31,11 +30,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> dict:
-    cfg = load_config(resolve_scenario_path(args.scenario))
-    if args.duration is not None:
-        if not args.duration > 0:
-            raise ValueError(f"--duration must be positive, got {args.duration}")
-        cfg = dataclasses.replace(cfg, scenario=dataclasses.replace(cfg.scenario, duration_s=args.duration))
+    cfg = scenario_config(args)
 
     def progress(msg: str) -> None:
         if not args.json and sys.stderr.isatty():
