@@ -366,7 +366,7 @@ def design(cfg: Config, progress=None) -> DesignResult:
               "full_order_closed_loop_radius": rho_full,
               "full_order_state_count": int(lin.A.shape[0]) + 2}
     if rho_full >= 1.0:
-        raise RuntimeError(f"the controller destabilizes the full {lin.A.shape[0]}-state linear plant with its servos (closed-loop "
+        raise RuntimeError(f"the controller destabilizes the full {lin.A.shape[0] + 2}-state linear plant with its servos (closed-loop "
                            f"spectral radius {rho_full:.4f} >= 1): the {order}-state model misses a mode it excites. "
                            f"Raise design.reduced_order or design.observer_input_noise_rad, or soften the weights")
     return DesignResult(gains, red, disc, np.asarray(cl_eig), margins, eq, u0, lin, checks)
