@@ -19,6 +19,8 @@ def _clean(obj):
         return [_clean(v) for v in obj]
     if isinstance(obj, np.ndarray):
         return _clean(obj.tolist())
+    if isinstance(obj, (complex, np.complexfloating)):
+        return {"re": _clean(float(obj.real)), "im": _clean(float(obj.imag))}
     if isinstance(obj, (np.floating,)):
         obj = float(obj)
     if isinstance(obj, (np.integer,)):

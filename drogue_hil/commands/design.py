@@ -18,6 +18,8 @@ def add_parser(sub) -> None:
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("scenario", nargs="?", default="combined", help="scenario name or TOML path")
     p.add_argument("--out", help="gains file to write (default: the config's design.gains_file)")
+    p.add_argument("--skip-nonlinear-check", action="store_true",
+                   help="write the gains without the closed-loop run on the nonlinear plant")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run, human=human)
 
@@ -33,8 +35,32 @@ def run(args) -> dict:
         if not args.json:
             print(f"design: {msg}", file=sys.stderr)
 
+    import dataclasses
+    import os
+    from pathlib import Path
+
+    from ..config import config_relative
+
     r = design(cfg, progress=progress)
-    path = write_gains(r, cfg)
+    final = config_relative(cfg.design.gains_file)
+    candidate = final.with_name(final.stem + ".candidate.toml")
+    cand_cfg = dataclasses.replace(cfg, design=dataclasses.replace(cfg.design, gains_file=str(candidate)))
+    write_gains(r, cand_cfg)
+    check = None
+    try:
+        if not args.skip_nonlinear_check:
+            progress(f"nonlinear check: {NONLINEAR_CHECK_S:g} s in the tanker wake")
+            check = nonlinear_check(cand_cfg)
+            if not check["passed"]:
+                raise RuntimeError(
+                    f"the gains pass the linear checks but not the nonlinear plant: in the tanker wake alone, "
+                    f"with the scenario's sensors, the controlled drogue moves {check['peak_radial_m']:.3f} m (limit "
+                    f"{check['limit_m']} m; fins up to {check['fin_max_deg']:.0f} deg from trim). Nothing written; "
+                    f"soften the weights (design.q_position, design.r_input)")
+        os.replace(candidate, final)
+    finally:
+        Path(candidate).unlink(missing_ok=True)
+    path = final
     eig = r.closed_loop_eigenvalues
     return {
         "scenario": cfg.meta.name,
@@ -48,9 +74,38 @@ def run(args) -> dict:
         "closed_loop_stable": bool(np.max(np.abs(eig)) < 1.0),
         "K": r.gains.K,
         "margins": r.margins,
+        "nonlinear_check": check,
         "checks": r.checks,
         "units": "state (m, m, m/s, m/s, rad, rad, rad/s, rad/s), input rad; Q, R as the paper prints them, in these units",
     }
+
+
+NONLINEAR_CHECK_S = 5.0
+NONLINEAR_CHECK_LIMIT_M = 0.05
+
+
+def nonlinear_check(cfg) -> dict:
+    """The new gains on the nonlinear plant: hold the wake equilibrium on the scenario's sensors.
+
+    The linear checks (full-order radius, margins) cannot see saturation, the servo rate limit
+    or what sensor noise does through them; a loop that drifts off its own trim with no
+    disturbance but the noise is refused (seen: a design for three times the fin force passed
+    the linear checks and held 0.3 mm with ideal sensors, but wandered 0.65 m on noisy ones).
+    """
+    import dataclasses
+
+    from ..simulation import simulate
+
+    c = dataclasses.replace(
+        cfg, bow_wave=dataclasses.replace(cfg.bow_wave, enabled=False),
+        turbulence=dataclasses.replace(cfg.turbulence, enabled=False),
+        scenario=dataclasses.replace(cfg.scenario, settling_s=0.0))
+    run = simulate(c, duration_s=NONLINEAR_CHECK_S)
+    s = run["_series"]
+    du = np.abs(np.angle(np.exp(1j * (s["cmd_rad"] - s["cmd_rad"][0]))))
+    peak = run["peak_deviation_m"]["radial"]
+    return {"duration_s": NONLINEAR_CHECK_S, "peak_radial_m": peak, "limit_m": NONLINEAR_CHECK_LIMIT_M,
+            "fin_max_deg": float(np.degrees(du.max())), "passed": bool(peak <= NONLINEAR_CHECK_LIMIT_M)}
 
 
 def human(r: dict) -> str:
@@ -66,4 +121,8 @@ def human(r: dict) -> str:
                      f"{m['phase_margin_deg']:.1f} deg, delay margin {m['delay_margin_ms']:.1f} ms at {m['crossover_rad_s']:.1f} rad/s, "
                      f"stability margin {m['stability_margin']:.2f}")
     lines.append(f"  checks: {r['checks']}")
+    if r.get("nonlinear_check"):
+        c = r["nonlinear_check"]
+        lines.append(f"  nonlinear check ({c['duration_s']:g} s in the wake, scenario's sensors): peak {c['peak_radial_m'] * 1e3:.2f} mm, "
+                     f"fins within {c['fin_max_deg']:.1f} deg of trim: {'passed' if c['passed'] else 'FAILED'}")
     return "\n".join(lines)
