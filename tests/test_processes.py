@@ -156,37 +156,38 @@ def test_plant_killed_controller_stops_cleanly(tmp_path):
 # --- security ---------------------------------------------------------------------------------------
 def test_forged_commands_are_rejected_and_never_acted_on(tmp_path, cfg):
     """An intruder on the run's Zenoh network sends unsigned, wrong-key, replayed and garbage fin
-    commands throughout a lockstep run: all counted, none applied (the trajectory is unchanged)."""
+    commands throughout a lockstep run: all counted, none applied (the trajectory is unchanged).
+
+    Plant and controller are started by hand, as in two terminals, so that the intruder is
+    publishing before the controller arrives and the run begins."""
     from pymavlink.dialects.v20 import common as mav
 
     from link.keys import Keys
     from link.messages import Encoder
     from link.samples import CONTROLLER, FinCommand
     from link.signing import SigningKey
-    from link.transport import Publisher, Subscriber, free_tcp_endpoint, open_session
+    from link.transport import Publisher, Subscriber, free_tcp_endpoint, open_session, wait_for_peer
 
-    endpoint = free_tcp_endpoint()
-    p = _start_run(tmp_path, "combined", "--mode", "lockstep", "--duration", "1.0", "--no-record",
-                   "--zenoh-listen", endpoint)
-    stop = threading.Event()
+    endpoint, keys, key = free_tcp_endpoint(), Keys("drogue/intruded"), SigningKey.generate()
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", DROGUE_HIL_SIGNING_KEY=key.hex())
+    common = ["combined", "--mode", "lockstep", "--duration", "1.0", "--prefix", keys.prefix, "--json"]
+    cli = [sys.executable, "-m", "drogue_hil.cli"]
+    plant_log = tmp_path / "plant.log"
+    with open(plant_log, "w") as log:
+        plant = subprocess.Popen(cli + ["plant", *common, "--zenoh-listen", endpoint, "--report",
+                                        str(tmp_path / "plant.json")], stdout=subprocess.DEVNULL, stderr=log, env=env)
+    controller = None
+    stop, ready = threading.Event(), threading.Event()
     sent = {"n": 0}
 
     def intruder():
-        deadline = time.monotonic() + 120
-        log = tmp_path / "plant.log"
-        while not (log.exists() and "listening" in log.read_text()) and time.monotonic() < deadline:
-            time.sleep(0.02)
         z = open_session("peer", listen=[], connect=[endpoint])
         try:
-            hb = Subscriber(z, "drogue/*/heartbeat/plant", fifo=100)
-            r = None
-            while r is None and not stop.is_set():
-                r = hb.recv(0.2)
-            if r is None:
-                return
-            keys = Keys(r.key.rsplit("/heartbeat/", 1)[0])
-            genuine = Subscriber(z, keys.fins, fifo=10_000)
             pub = Publisher(z, keys.fins, block=True)
+            # the plant's command subscriber (before ours exists: matching counts local ones too)
+            if not wait_for_peer(pub, 120.0):
+                return
+            genuine = Subscriber(z, keys.fins, fifo=10_000)
             bare = mav.MAVLink(None, srcSystem=CONTROLLER.system_id, srcComponent=CONTROLLER.component_id)
             wrong = Encoder(CONTROLLER, key=SigningKey.generate())
             k = 0
@@ -200,6 +201,8 @@ def test_forged_commands_are_rejected_and_never_acted_on(tmp_path, cfg):
                 for g in genuine.drain()[:1]:  # replay a genuine signed command
                     pub.put(g.payload)
                     sent["n"] += 1
+                if k == 20:
+                    ready.set()
                 time.sleep(0.002)
         finally:
             z.close()
@@ -207,19 +210,24 @@ def test_forged_commands_are_rejected_and_never_acted_on(tmp_path, cfg):
     th = threading.Thread(target=intruder, daemon=True)
     th.start()
     try:
-        out, err = p.communicate(timeout=RUN_TIMEOUT_S)
+        assert ready.wait(120), "the intruder never reached the plant"
+        controller = subprocess.Popen(cli + ["controller", *common, "--zenoh-connect", endpoint],
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+        assert plant.wait(RUN_TIMEOUT_S) == 0, plant_log.read_text()[-2000:]
+        assert controller.wait(30) == 0
     finally:
         stop.set()
         th.join(5)
-        if p.poll() is None:
-            p.kill()
-    run = json.loads(out)
-    assert sent["n"] > 0
-    assert run["rejected_commands"] > 0 and run["malformed_frames"]["commands"] > 0
-    plant = json.loads((tmp_path / "plant.json").read_text())
-    dec = plant["decoder"]
+        for p in (plant, controller):
+            if p is not None and p.poll() is None:
+                p.kill()
+                p.wait(5)
+    report = json.loads((tmp_path / "plant.json").read_text())
+    dec = report["decoder"]
+    assert sent["n"] > 60
+    assert report["rejected_commands"] > 0 and report["malformed_commands"] > 0
     assert dec["unsigned"] > 0 and dec["bad_signature"] > 0
-    assert run["trajectory_digest"] == simulate(cfg, duration_s=1.0)["trajectory_digest"]
+    assert report["trajectory_digest"] == simulate(cfg, duration_s=1.0)["trajectory_digest"]
 
 
 # --- realtime ---------------------------------------------------------------------------------------
