@@ -210,8 +210,6 @@ class Link:
                                            "typical, over 1 ms at the 10 ms instants when the plant has more to send)")
     realtime_priority: int = param(50, min=0, max=99,
                                    doc="SCHED_FIFO priority of the realtime loops (the controller one below); 0 = do not ask")
-    telemetry_rate_hz: float = param(100.0, unit="Hz", min=1.0, max=1000.0,
-                                     doc="rate of the plant's telemetry records (hose nodes, loads) in a run")
 
 
 @dataclass(frozen=True)

@@ -277,7 +277,6 @@ class Launcher:
         out["controller"] = ctrl.get("controller")
         if plant.get("controller_lost_at_s") is not None:
             out["controller_lost_at_s"] = plant["controller_lost_at_s"]
-            failure = failure or None
             self._say(f"controller lost at t = {plant['controller_lost_at_s']:.2f} s: the plant flew on in fail-safe")
         if rec is not None:
             out["recording"] = {k: rec.get(k) for k in ("rrd", "tlog") if k in rec} or None

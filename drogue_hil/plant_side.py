@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from flight_controller.law import angle_diff
 from link import records
 from link.impairments import NONE, ImpairedChannel, LinkProfile
 from link.samples import FinCommand, Sample, TruthSample
@@ -250,7 +251,7 @@ class PlantSide:
         m = deviation_metrics(t, p, s.p_ref_T, cfg.scenario.settling_s, cfg.scenario.capture_radius_m)
         self.commands.lost = self.down.stats.lost
         cmd = np.asarray(self.series.cmd_rad)
-        du = np.angle(np.exp(1j * (cmd - self.u_trim_rad)))  # shortest way round, rad
+        du = angle_diff(cmd, self.u_trim_rad)  # the short way round, rad
         sel = t >= cfg.scenario.settling_s - 1e-12
         half = t >= 0.5 * t[-1]
         return {

@@ -35,6 +35,7 @@ from link.signing import SigningKey
 from link.transport import ImpairedPublisher, Publisher, Subscriber
 
 from .runner import ControllerSide
+from .watchdog import Mode
 
 _SENSOR_STREAMS = (Stream.IMU, Stream.ATTITUDE, Stream.DGPS)
 
@@ -85,7 +86,6 @@ class ControllerProcess:
         self.frames_received = 0
         self.sensor_latency_ns: list[int] = []
         self.sensor_to_command_ns: list[int] = []
-        self.sensor_latency_t_ns: list[int] = []
         self.command_ticks_ns: list[int] = []
         self.compute_ns: list[int] = []
         self.commands_sent = 0
@@ -129,7 +129,6 @@ class ControllerProcess:
             self._epoch = r.receive_ns - sample.t_ns
         if isinstance(sample, (ImuSample, AttitudeSample)) and self.opt.mode == "realtime":
             self.sensor_latency_ns.append(r.receive_ns - self._epoch - sample.t_ns)
-            self.sensor_latency_t_ns.append(sample.t_ns)
         self.side.offer(sample)
 
     def _plant_epoch(self) -> int | None:
@@ -184,7 +183,7 @@ class ControllerProcess:
             self._link_record(now_ns)
             self._next_link_ns += 1_000_000_000
         if now_ns >= self._next_hb_ns:
-            self.heartbeat(now_ns, State.CRITICAL if last is not None and last.mode == 2 else State.ACTIVE)
+            self.heartbeat(now_ns, State.CRITICAL if last is not None and last.mode is Mode.FAILSAFE else State.ACTIVE)
             self._next_hb_ns += 1_000_000_000
 
     def _link_record(self, now_ns: int) -> None:
@@ -334,6 +333,5 @@ class ControllerProcess:
             "plant_done": self.plant_done,
             "stopped_by": self.stop_reason,
             "pid": os.getpid(),
-            "_sensor_latency": {"t_ns": self.sensor_latency_t_ns, "latency_ns": self.sensor_latency_ns},
             "_per_command": {"t_ns": self.command_ticks_ns, "data_age_ns": self.sensor_to_command_ns},
         }

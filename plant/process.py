@@ -323,6 +323,8 @@ class PlantProcess:
         self.loop_stats = pacer.stats
         peer_ns = int(self.opt.peer_timeout_s * 1e9)
         next_check = 0
+        # a step inside every record period (a 1 kHz record rate leaves only the instant itself)
+        output_phase = (_OUTPUT_PHASE_NS % side.record_ns) // side.dt_ns * side.dt_ns
         while side.t_ns < side.end_ns and not self.stop.event.is_set():
             target = min(pacer.wait(), side.end_ns)
             if target <= side.t_ns:
@@ -339,7 +341,7 @@ class PlantProcess:
                 if side.apply_command(cmd):
                     self.applied_t_ns.append(cmd.t_ns)
                     self.applied_after_ns.append(time.monotonic_ns() - epoch - cmd.t_ns)
-            if side.t_ns % side.record_ns == _OUTPUT_PHASE_NS or side.t_ns >= side.end_ns:
+            if side.t_ns % side.record_ns == output_phase or side.t_ns >= side.end_ns:
                 self.publish_outputs()
             self._periodic(side.t_ns)
             if side.t_ns >= next_check:

@@ -51,6 +51,16 @@ def scenario_config(args) -> Config:
     return cfg
 
 
+def process_link(args, cfg: Config):
+    """``(signing key, up profile, down profile, keys)`` of a plant or controller process."""
+    from link.keys import Keys
+
+    from ..linkconfig import run_profiles, signing_key
+
+    up, down = run_profiles(cfg, args.link_profile, args.latency_ms, args.jitter_ms, args.loss)
+    return signing_key(cfg), up, down, Keys(args.prefix or f"{cfg.link.key_root}/bench")
+
+
 def write_report(path: Path | None, report: dict) -> None:
     if path is None:
         return

@@ -8,13 +8,13 @@ gains file at the controller rate and sends signed fin commands (key from
 from __future__ import annotations
 
 import argparse
-import os
 
 from ._process_args import (
     DEFAULT_ENDPOINT,
     add_link_args,
     add_process_args,
     add_scenario_args,
+    process_link,
     progress_printer,
     scenario_config,
     write_report,
@@ -33,19 +33,14 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> dict:
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     from flight_controller.process import ControllerLinkOptions, ControllerProcess
     from flight_controller.runner import ControllerSide
-    from link.keys import Keys
     from link.transport import session
 
-    from ..linkconfig import run_profiles, signing_key
     from ..simulation import load_controller
 
     cfg = scenario_config(args)
-    key = signing_key(cfg)
-    _, down = run_profiles(cfg, args.link_profile, args.latency_ms, args.jitter_ms, args.loss)
-    keys = Keys(args.prefix or f"{cfg.link.key_root}/bench")
+    key, _, down, keys = process_link(args, cfg)
     progress = progress_printer(args.json, "controller")
     gains, law = load_controller(cfg)
     lockstep = cfg.link.mode == "lockstep"

@@ -94,6 +94,8 @@ def nonlinear_check(cfg) -> dict:
     """
     import dataclasses
 
+    from flight_controller.law import angle_diff
+
     from ..simulation import simulate
 
     c = dataclasses.replace(
@@ -102,7 +104,7 @@ def nonlinear_check(cfg) -> dict:
         scenario=dataclasses.replace(cfg.scenario, settling_s=0.0))
     run = simulate(c, duration_s=NONLINEAR_CHECK_S)
     s = run["_series"]
-    du = np.abs(np.angle(np.exp(1j * (s["cmd_rad"] - s["cmd_rad"][0]))))
+    du = np.abs(angle_diff(s["cmd_rad"], s["cmd_rad"][0]))
     peak = run["peak_deviation_m"]["radial"]
     return {"duration_s": NONLINEAR_CHECK_S, "peak_radial_m": peak, "limit_m": NONLINEAR_CHECK_LIMIT_M,
             "fin_max_deg": float(np.degrees(du.max())), "passed": bool(peak <= NONLINEAR_CHECK_LIMIT_M)}

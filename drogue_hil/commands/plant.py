@@ -8,7 +8,6 @@ connects; the run starts when they have met.
 from __future__ import annotations
 
 import argparse
-import os
 import time
 
 from ._process_args import (
@@ -16,6 +15,7 @@ from ._process_args import (
     add_link_args,
     add_process_args,
     add_scenario_args,
+    process_link,
     progress_printer,
     scenario_config,
     write_report,
@@ -35,20 +35,15 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> dict:
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     from link.impairments import NONE
-    from link.keys import Keys
     from link.transport import session
     from plant.process import PlantLinkOptions, PlantProcess, log_line
 
-    from ..linkconfig import run_profiles, signing_key
     from ..plant_side import PlantSide
     from ..simulation import load_controller, setup_run
 
     cfg = scenario_config(args)
-    key = signing_key(cfg)
-    up, down = run_profiles(cfg, args.link_profile, args.latency_ms, args.jitter_ms, args.loss)
-    keys = Keys(args.prefix or f"{cfg.link.key_root}/bench")
+    key, up, down, keys = process_link(args, cfg)
     progress = progress_printer(args.json, "plant")
     progress(f"setting up {cfg.meta.name} ({cfg.link.mode})")
     gains, _ = load_controller(cfg)
