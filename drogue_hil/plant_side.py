@@ -155,29 +155,30 @@ class PlantSide:
         plant, dt = self.plant, self.dt_ns
         if t_end_ns % dt:
             raise ValueError(f"advance_to({t_end_ns}): not a multiple of the step {dt} ns")
+        # locals: this loop runs every chunk of every run
+        down, up, sensors, chunk_ns, record_ns, g = (self.down, self.up, self.sensors, self.chunk_ns,
+                                                     self.record_ns, self.setup.model.g)
         while plant.t_ns < t_end_ns:
-            for cmd in self.down.pop_due(plant.t_ns):
+            for cmd in down.pop_due(plant.t_ns):
                 self.apply_command(cmd)
             self._watchdog()
             t = plant.t_ns
-            nxt = min((t // self.chunk_ns + 1) * self.chunk_ns, t_end_ns)
-            due = self.down.next_due_ns()
+            nxt = min((t // chunk_ns + 1) * chunk_ns, t_end_ns)
+            due = down.next_due_ns()
             if due is not None and t < due < nxt:
                 nxt = -(-due // dt) * dt  # deliveries take effect from the first step at or after them
             plant.advance((nxt - t) // dt)
             now = plant.t_ns
-            if now >= self.sensors.next_due_ns:
-                tr = plant.truth()
-                for sample in self.sensors.step(now, SensorTruth(tr.p_D_T, tr.a_D_T, tr.q_TB, tr.w_B,
-                                                                 self.setup.model.g)):
-                    self.up.push(now, sample)
-            if now % self.record_ns == 0:
+            if now >= sensors.next_due_ns:
+                for sample in sensors.step(now, SensorTruth(*plant.drogue_motion(), g)):
+                    up.push(now, sample)
+            if now % record_ns == 0:
                 self._record()
             if now % 1_000_000_000 == 0:
                 self.max_drift = max(self.max_drift, plant.link_length_error())
-        for cmd in self.down.pop_due(plant.t_ns):
+        for cmd in down.pop_due(plant.t_ns):
             self.apply_command(cmd)
-        return self.up.pop_due(plant.t_ns)
+        return up.pop_due(plant.t_ns)
 
     def _watchdog(self) -> None:
         now = self.plant.t_ns

@@ -124,6 +124,7 @@ def simulate(cfg: Config, *, control: bool = True, seed: int | None = None, dura
     from link.impairments import NONE
     from link.messages import quantize
 
+    from .gcpause import gc_paused
     from .plant_side import PlantSide
 
     t_wall0 = time.perf_counter()
@@ -133,17 +134,19 @@ def simulate(cfg: Config, *, control: bool = True, seed: int | None = None, dura
     cs = ControllerSide(law if control else None, gains.u_trim_rad)
     cs.warm_up()  # load the compiled law now, not inside the first timed tick
     controller_s = 0.0
-    t_sim0 = time.perf_counter()
-    for t_k in range(ps.tick_ns, ps.end_ns + 1, ps.tick_ns):
-        for sample in ps.advance_to(t_k):
-            cs.offer(quantize(sample))
-        c0 = time.perf_counter()
-        cmd = cs.tick(t_k)
-        controller_s += time.perf_counter() - c0
-        ps.push_command(quantize(cmd))
-        if progress and t_k % 1_000_000_000 == 0:
-            progress(f"t = {t_k * 1e-9:.2f} s")
-    sim_wall = time.perf_counter() - t_sim0
+    advance_to, offer, tick, push_command, clock = ps.advance_to, cs.offer, cs.tick, ps.push_command, time.perf_counter
+    with gc_paused():
+        t_sim0 = clock()
+        for t_k in range(ps.tick_ns, ps.end_ns + 1, ps.tick_ns):
+            for sample in advance_to(t_k):
+                offer(quantize(sample))
+            c0 = clock()
+            cmd = tick(t_k)
+            controller_s += clock() - c0
+            push_command(quantize(cmd))
+            if progress and t_k % 1_000_000_000 == 0:
+                progress(f"t = {t_k * 1e-9:.2f} s")
+        sim_wall = clock() - t_sim0
     n_ticks = max(sum(cs.mode_ticks.values()), 1)
     summary = ps.summary()
     return {

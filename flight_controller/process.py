@@ -217,9 +217,8 @@ class ControllerProcess:
         t0 = time.perf_counter()
         self._last_plant_ns = None
         self.side.warm_up()
-        if self.opt.mode == "realtime":
-            gc.collect()  # the first full collection takes ~100 ms: before the plant's clock starts
-            gc.freeze()
+        gc.collect()  # the first full collection takes ~100 ms: before the plant's clock starts
+        gc.freeze()
         self.meet()
         if self.opt.mode == "lockstep":
             self._lockstep()
@@ -237,6 +236,14 @@ class ControllerProcess:
         import sys
 
         sys.setswitchinterval(1e-4)  # Zenoh's callback threads get the GIL without waiting 5 ms
+        gc.disable()  # the collector's passes would cost a quarter of the step (see _realtime)
+        try:
+            self._lockstep_loop()
+        finally:
+            gc.enable()
+            gc.unfreeze()
+
+    def _lockstep_loop(self) -> None:
         wait = self.opt.peer_timeout_s
         t_k = 0
         while not self._stop.is_set():

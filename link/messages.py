@@ -85,7 +85,7 @@ from .sequence import SequenceStats, SequenceTracker, Verdict
 from .signing import SignatureChecker, SigningKey, configure_receiver, configure_sender
 
 __all__ = [
-    "Stream", "Encoder", "Decoder", "DecodeStats", "FrameInfo", "quantize", "stream_of",
+    "Stream", "Encoder", "Decoder", "DecodeStats", "FrameInfo", "quantize", "quantize_reference", "stream_of",
     "ImuSample", "AttitudeSample", "DgpsSample", "FinCommand", "TruthSample", "Heartbeat", "StepMarker",
     "FinMode", "State", "Component", "PLANT", "CONTROLLER", "COMPONENTS",
     "G0_MPS2", "IMU_FIELDS_UPDATED", "FIN_MODE_FLAGS",
@@ -222,11 +222,15 @@ def _unpack_dgps(msg, _src) -> DgpsSample:
                       msg.accuracy / 1000.0, msg.nsats)
 
 
-def _pack_fins(m: mav.MAVLink, s: FinCommand):
+def _check_fins(s: FinCommand) -> None:
     for name in ("delta_fwd_rad", "delta_aft_rad"):
         v = getattr(s, name)
         if not (math.isfinite(v) and abs(v) <= math.pi):
             raise ValueError(f"FinCommand.{name} = {v}: must be a finite angle in [-pi, pi] rad")
+
+
+def _pack_fins(m: mav.MAVLink, s: FinCommand):
+    _check_fins(s)
     controls = [s.delta_fwd_rad, s.delta_aft_rad] + [0.0] * 14
     flags = mav.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP if s.lockstep else 0
     return m.hil_actuator_controls_encode(_usec(s.t_ns), controls, FIN_MODE_FLAGS[s.mode], flags)
@@ -263,7 +267,8 @@ def _unpack_heartbeat(msg, src: tuple[int, int]) -> Heartbeat:
     return Heartbeat(msg.custom_mode * 1_000_000, COMPONENTS_BY_ADDRESS[src].name, state)
 
 
-def _pack_truth(m: mav.MAVLink, s: TruthSample):
+def _truth_fields(s: TruthSample) -> tuple:
+    """Checked wire values of a truth sample: (time_usec, q, omega, x, y, z, v, f, tas, ias)."""
     q = _f32("TruthSample.q_TD", _quat("TruthSample.q_TD", s.q_TD))
     w = _f32("TruthSample.omega_D", s.omega_D)
     x, y, z = (_int(f"TruthSample.p_TD_T[{i}]", p, 1000.0, *_I32, saturate=False) for i, p in enumerate(s.p_TD_T))
@@ -271,7 +276,12 @@ def _pack_truth(m: mav.MAVLink, s: TruthSample):
     f = [_int("TruthSample.f_D", c, 1000.0 / G0_MPS2, *_I16, saturate=True) for c in s.f_D]
     tas = _int("TruthSample.tas_mps", s.tas_mps, 100.0, *_U16, saturate=True)
     ias = _int("TruthSample.ias_mps", s.ias_mps, 100.0, *_U16, saturate=True)
-    return m.hil_state_quaternion_encode(_usec(s.t_ns), q, *w, x, y, -z, *v, ias, tas, *f)
+    return _usec(s.t_ns), q, w, x, y, z, v, f, tas, ias
+
+
+def _pack_truth(m: mav.MAVLink, s: TruthSample):
+    t, q, w, x, y, z, v, f, tas, ias = _truth_fields(s)
+    return m.hil_state_quaternion_encode(t, q, *w, x, y, -z, *v, ias, tas, *f)
 
 
 def _unpack_truth(msg, _src) -> TruthSample:
@@ -403,8 +413,17 @@ def quantize(sample: Sample) -> Sample:
     """The sample as the receiver will see it: ``decode(encode(sample))`` without transport.
 
     The in-process batch mode applies this to what it hands from plant to controller, so that a
-    lockstep run over the wire and an in-process run see bit-identical values.
+    lockstep run over the wire and an in-process run see bit-identical values. Sensor samples, fin
+    commands and truth take a direct path (:func:`_quantize_imu` and siblings) that computes the
+    same result with the same errors ~20 times faster; the rest goes through
+    :func:`quantize_reference`. ``tests/test_quantize_fast.py`` holds the two equal.
     """
+    fast = _QUANTIZE_FAST.get(type(sample))
+    return quantize_reference(sample) if fast is None else fast(sample)
+
+
+def quantize_reference(sample: Sample) -> Sample:
+    """``decode(encode(sample))`` through a complete pymavlink frame: the definition of :func:`quantize`."""
     codec = _CODEC_OF_TYPE.get(type(sample))
     if codec is None:
         raise TypeError(f"not a bench sample: {type(sample).__name__}")
@@ -416,6 +435,83 @@ def quantize(sample: Sample) -> Sample:
 
 
 _QUANTIZE_CODECS: dict[tuple[int, int], mav.MAVLink] = {}
+
+# The direct path. A frame changes nothing but the packed fields: the header, the CRC and the
+# trailing-zero truncation are undone by the decoder. So each function below runs the pack-side
+# checks of its ``_pack_*``, packs the payload with the message's own struct (same field order, so
+# the float32 rounding and any struct.error are those of the wire) and unpacks it again, then
+# applies the checks of its ``_unpack_*`` that can fail on a payload this encoder produced (the
+# quaternion norm of the float32 values; finiteness cannot fail: |v| <= FLT_MAX stays finite).
+_IMU_STRUCT = mav.MAVLink_highres_imu_message.unpacker
+_ATTITUDE_STRUCT = mav.MAVLink_attitude_quaternion_message.unpacker
+_FINS_STRUCT = mav.MAVLink_hil_actuator_controls_message.unpacker
+_TRUTH_STRUCT = mav.MAVLink_hil_state_quaternion_message.unpacker
+_ZEROS_F32 = (0.0,) * 14
+
+
+def _normal(cls, **fields):
+    """A sample from field values already in its normal form (int ``t_ns``, tuples of Python
+    floats, float scalars, enum members): what its ``__post_init__`` would leave unchanged."""
+    sample = object.__new__(cls)
+    sample.__dict__.update(fields)
+    return sample
+
+
+def _quantize_imu(s: ImuSample) -> ImuSample:
+    f = _f32("ImuSample.f_D", s.f_D)
+    w = _f32("ImuSample.omega_D", s.omega_D)
+    v = _IMU_STRUCT.unpack(_IMU_STRUCT.pack(_usec(s.t_ns), *f, *w, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                                            IMU_FIELDS_UPDATED, 0))
+    return _normal(ImuSample, t_ns=v[0] * 1000, f_D=v[1:4], omega_D=v[4:7])
+
+
+def _quantize_attitude(s: AttitudeSample) -> AttitudeSample:
+    q = _f32("AttitudeSample.q_TD", _quat("AttitudeSample.q_TD", s.q_TD))
+    w = _f32("AttitudeSample.omega_D", s.omega_D)
+    v = _ATTITUDE_STRUCT.unpack(_ATTITUDE_STRUCT.pack(_ms32(s.t_ns, "AttitudeSample"), *q, *w, 0.0, 0.0, 0.0, 0.0))
+    q = v[1:5]
+    if not quat_norm_ok(q):
+        raise _Invalid("attitude quaternion not of unit norm")
+    return _normal(AttitudeSample, t_ns=v[0] * 1_000_000, q_TD=q, omega_D=v[5:8])
+
+
+def _quantize_dgps(s: DgpsSample) -> DgpsSample:
+    # integers only: the checks of _pack_dgps are exactly the wire ranges (int32, uint32; wn and
+    # tow of a uint32 ms time always fit), so packing them could neither fail nor change them
+    t_ms = _ms32(s.t_ns, "DgpsSample")
+    a, b, c = (_int(f"DgpsSample.p_TD_T[{i}]", x, 1000.0, *_I32, saturate=False) for i, x in enumerate(s.p_TD_T))
+    acc = _int("DgpsSample.accuracy_m", s.accuracy_m, 1000.0, *_U32, saturate=False)
+    return _normal(DgpsSample, t_ns=t_ms * 1_000_000, p_TD_T=(a / 1000.0, b / 1000.0, c / 1000.0),
+                   accuracy_m=acc / 1000.0, nsats=s.nsats)
+
+
+def _quantize_fins(s: FinCommand) -> FinCommand:
+    _check_fins(s)
+    flags = mav.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP if s.lockstep else 0
+    v = _FINS_STRUCT.unpack(_FINS_STRUCT.pack(_usec(s.t_ns), flags, s.delta_fwd_rad, s.delta_aft_rad,
+                                              *_ZEROS_F32, FIN_MODE_FLAGS[s.mode]))
+    # |float32(delta)| <= float32(pi) follows from |delta| <= pi (rounding is monotonic); mode and
+    # flags come back as sent
+    return _normal(FinCommand, t_ns=v[0] * 1000, delta_fwd_rad=v[2], delta_aft_rad=v[3], mode=s.mode,
+                   lockstep=s.lockstep)
+
+
+def _quantize_truth(s: TruthSample) -> TruthSample:
+    t, q, w, x, y, z, v, f, tas, ias = _truth_fields(s)
+    u = _TRUTH_STRUCT.unpack(_TRUTH_STRUCT.pack(t, *q, *w, x, y, -z, *v, ias, tas, *f))
+    q = u[1:5]
+    if not quat_norm_ok(q):
+        raise _Invalid("truth quaternion not of unit norm")
+    mg = G0_MPS2 / 1000.0
+    return TruthSample(u[0] * 1000, q, u[5:8], (u[8] / 1000.0, u[9] / 1000.0, -u[10] / 1000.0),
+                       (u[11] / 100.0, u[12] / 100.0, u[13] / 100.0), (u[16] * mg, u[17] * mg, u[18] * mg),
+                       u[15] / 100.0, u[14] / 100.0)
+
+
+_QUANTIZE_FAST: dict[type, Callable] = {
+    ImuSample: _quantize_imu, AttitudeSample: _quantize_attitude, DgpsSample: _quantize_dgps,
+    FinCommand: _quantize_fins, TruthSample: _quantize_truth,
+}
 
 
 # --- decoder ----------------------------------------------------------------------------------------

@@ -40,6 +40,8 @@ def _vec(name: str, value, n: int) -> tuple[float, ...]:
 
 
 def _time(name: str, value) -> int:
+    if type(value) is int and value >= 0:  # the common case, first (every sample passes here)
+        return value
     if isinstance(value, bool) or not isinstance(value, int):
         try:
             value = value.__index__()  # numpy integers
@@ -50,11 +52,13 @@ def _time(name: str, value) -> int:
     return int(value)
 
 
-def _fix(obj, vectors: dict[str, int]) -> None:
-    """Normalise fields of a frozen dataclass in place: t_ns to int, vectors to float tuples."""
-    object.__setattr__(obj, "t_ns", _time("t_ns", obj.t_ns))
-    for name, n in vectors.items():
-        object.__setattr__(obj, name, _vec(name, getattr(obj, name), n))
+def _fix(obj, vectors: tuple[tuple[str, int], ...] = ()) -> None:
+    """Normalise fields of a frozen dataclass in place: t_ns to int, vectors (name, length) to float
+    tuples. Writes the instance dict directly: what ``object.__setattr__`` does for these classes."""
+    d = obj.__dict__
+    d["t_ns"] = _time("t_ns", d["t_ns"])
+    for name, n in vectors:
+        d[name] = _vec(name, d[name], n)
 
 
 @dataclass(frozen=True)
@@ -133,7 +137,7 @@ class ImuSample:
     omega_D: Vec3
 
     def __post_init__(self):
-        _fix(self, {"f_D": 3, "omega_D": 3})
+        _fix(self, (("f_D", 3), ("omega_D", 3)))
 
 
 @dataclass(frozen=True)
@@ -155,7 +159,7 @@ class AttitudeSample:
     omega_D: Vec3
 
     def __post_init__(self):
-        _fix(self, {"q_TD": 4, "omega_D": 3})
+        _fix(self, (("q_TD", 4), ("omega_D", 3)))
 
 
 @dataclass(frozen=True)
@@ -180,7 +184,7 @@ class DgpsSample:
     nsats: int = 0
 
     def __post_init__(self):
-        _fix(self, {"p_TD_T": 3})
+        _fix(self, (("p_TD_T", 3),))
         object.__setattr__(self, "accuracy_m", float(self.accuracy_m))
         if not 0 <= int(self.nsats) <= 255:
             raise ValueError(f"nsats must be in 0..255, got {self.nsats}")
@@ -211,7 +215,7 @@ class FinCommand:
     lockstep: bool = False
 
     def __post_init__(self):
-        _fix(self, {})
+        _fix(self)
         object.__setattr__(self, "delta_fwd_rad", float(self.delta_fwd_rad))
         object.__setattr__(self, "delta_aft_rad", float(self.delta_aft_rad))
         object.__setattr__(self, "mode", FinMode(self.mode))
@@ -250,7 +254,7 @@ class TruthSample:
     ias_mps: float = 0.0
 
     def __post_init__(self):
-        _fix(self, {"q_TD": 4, "omega_D": 3, "p_TD_T": 3, "v_TD_T": 3, "f_D": 3})
+        _fix(self, (("q_TD", 4), ("omega_D", 3), ("p_TD_T", 3), ("v_TD_T", 3), ("f_D", 3)))
         object.__setattr__(self, "tas_mps", float(self.tas_mps))
         object.__setattr__(self, "ias_mps", float(self.ias_mps))
 
@@ -275,7 +279,7 @@ class Heartbeat:
     state: State = State.ACTIVE
 
     def __post_init__(self):
-        _fix(self, {})
+        _fix(self)
         if self.component not in COMPONENTS:
             raise ValueError(f"unknown component {self.component!r}; known: {sorted(COMPONENTS)}")
         object.__setattr__(self, "state", State(self.state))
@@ -302,7 +306,7 @@ class StepMarker:
     final: bool = False
 
     def __post_init__(self):
-        _fix(self, {})
+        _fix(self)
         if isinstance(self.frames_sent, bool) or int(self.frames_sent) < 0:
             raise ValueError(f"frames_sent must be a count >= 0, got {self.frames_sent!r}")
         object.__setattr__(self, "frames_sent", int(self.frames_sent))

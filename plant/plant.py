@@ -70,6 +70,8 @@ class Plant:
         self._ydot = np.zeros_like(self.y)
         self._stages = np.zeros((5, self.y.size))
         self._args = (model, env, self.fin_coef, self.work)
+        self._quat_index = 6 * model.n
+        self._advance_with_fins = advance_with_fins
         if env.on[3]:
             self.work.P[1:] = self.y[: 3 * model.n].reshape(model.n, 3)
             self.work.P[0] = model.p0_T
@@ -82,6 +84,9 @@ class Plant:
             self._refresh()
             advance_with_fins(self.y.copy(), self.t_ns, self.dt_ns, 0, 6 * model.n, model, env,
                               self.fin_coef, make_work(model.n), actuators, self._stages.copy())  # compile now
+            self._advance_with_fins = _exact_overload(
+                advance_with_fins, (self.y, self.t_ns, self.dt_ns, 1, self._quat_index, model, env, self.fin_coef,
+                                    self.work, actuators, self._stages))
 
     def _refresh(self) -> None:
         # diagnostics in ``work`` describe the current state, not the last RK stage
@@ -99,9 +104,9 @@ class Plant:
             self.t_ns = plant_steps(self.y, self.t_ns, self.dt_ns, int(n_steps), 6 * self.model.n,
                                     self.model, self.env, self.fin_coef, self.work, self._stages)
         else:
-            self.t_ns = advance_with_fins(self.y, self.t_ns, self.dt_ns, int(n_steps), 6 * self.model.n,
-                                          self.model, self.env, self.fin_coef, self.work, self.actuators,
-                                          self._stages)
+            self.t_ns = self._advance_with_fins(self.y, self.t_ns, self.dt_ns, int(n_steps), self._quat_index,
+                                                self.model, self.env, self.fin_coef, self.work, self.actuators,
+                                                self._stages)
         if not np.isfinite(self.y).all():
             raise FloatingPointError(f"plant state became non-finite at t = {self.t_ns * 1e-9:.3f} s")
 
@@ -111,6 +116,16 @@ class Plant:
 
     def link_length_error(self) -> float:
         return float(link_length_error(self.y, self.model))
+
+    def drogue_motion(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """What the drogue's sensors measure: views (p_D_T (3,), a_D_T (3,), q_TB (4,), w_B (3,)).
+
+        The same values as those fields of :meth:`truth`, without its copies of everything else;
+        views into the state, valid until the next :meth:`advance`.
+        """
+        n = self.model.n
+        y = self.y
+        return y[3 * n - 3: 3 * n], self.work.A[n], y[6 * n: 6 * n + 4], y[6 * n + 4: 6 * n + 7]
 
     def truth(self) -> Truth:
         n = self.model.n
@@ -124,3 +139,19 @@ class Plant:
             fin_rad=(self.actuators.angle_rad.copy() if self.actuators is not None else np.zeros(2)),
             fin_coef=self.fin_coef.copy(),
         )
+
+
+def _exact_overload(dispatcher, args: tuple):
+    """``dispatcher``'s compiled entry point for exactly the numba types of ``args``, else ``dispatcher``.
+
+    The same machine code the dispatcher would run for these arguments, called without its
+    per-call type resolution, which for the plant's nested tuples of arrays costs ~10 us a call
+    (as much as three right-hand-side evaluations). Only for arguments whose types never change:
+    the plant's own arrays, mutated in place, and Python ints.
+    """
+    try:  # numba's dispatcher internals: any change there only costs the shortcut
+        overloads = dispatcher.overloads
+        cres = overloads.get(tuple(dispatcher.typeof_pyval(a) for a in args)) if overloads else None
+        return dispatcher if cres is None else cres.entry_point
+    except AttributeError:  # e.g. NUMBA_DISABLE_JIT: a plain function
+        return dispatcher

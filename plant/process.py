@@ -255,8 +255,7 @@ class PlantProcess:
     # loops ---------------------------------------------------------------------------------------
     def run(self) -> dict:
         t0 = time.perf_counter()
-        if self.opt.mode == "realtime":
-            prepare_gc()
+        prepare_gc()
         self.meet()
         log_line(f"met the controller{' and the recorder' if self.opt.wait_for_recorder else ''}: "
                  f"running {self.side.end_ns * 1e-9:g} s ({self.opt.mode})")
@@ -276,8 +275,13 @@ class PlantProcess:
     def _lockstep(self) -> None:
         import sys
 
-        side, wait_s = self.side, self.opt.peer_timeout_s
         sys.setswitchinterval(SWITCH_INTERVAL_S)
+        # the collector's passes cost about a quarter of a lockstep step (as in simulate)
+        with quiet_gc():
+            self._lockstep_loop()
+
+    def _lockstep_loop(self) -> None:
+        side, wait_s = self.side, self.opt.peer_timeout_s
         for t_k in range(side.tick_ns, side.end_ns + 1, side.tick_ns):
             self.publish_samples(side.advance_to(t_k))
             final = t_k == side.end_ns or self.stop.event.is_set()

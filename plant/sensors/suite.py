@@ -59,15 +59,19 @@ class SensorTruth:
     g_mps2: float = G0_MPS2
 
     def __post_init__(self):
-        for name, n in (("p_D_T", 3), ("a_D_T", 3), ("q_TB", 4), ("w_B", 3)):
-            object.__setattr__(self, name, _vector(name, getattr(self, name), n))
-        norm = math.sqrt(sum(c * c for c in self.q_TB.tolist()))
+        d = self.__dict__  # frozen: write the fields where object.__setattr__ would (built twice a tick)
+        for name, n in _TRUTH_VECTORS:
+            d[name] = _vector(name, d[name], n)
+        norm = math.sqrt(sum([c * c for c in d["q_TB"].tolist()]))
         if abs(norm - 1.0) > _QUAT_NORM_TOL:
             raise ValueError(f"SensorTruth.q_TB must be a unit quaternion, got norm {norm!r}")
-        g = self.g_mps2
+        g = d["g_mps2"]
         if isinstance(g, bool) or not isinstance(g, (int, float, np.floating)) or not math.isfinite(g):
             raise ValueError(f"SensorTruth.g_mps2 must be a finite number, got {g!r}")
-        object.__setattr__(self, "g_mps2", float(g))
+        d["g_mps2"] = float(g)
+
+
+_TRUTH_VECTORS = (("p_D_T", 3), ("a_D_T", 3), ("q_TB", 4), ("w_B", 3))
 
 
 def specific_force(q_TB, a_T, g_mps2: float = G0_MPS2) -> np.ndarray:
