@@ -179,6 +179,13 @@ class Design:
     observer_input_noise_rad: float = param(0.05, unit="rad", min=0.0, max=10.0,
                                             doc="Kalman process noise as an unknown fin input, rms per tick: "
                                                 "how strongly the observer attributes unexplained motion to disturbances")
+    force_allocation: bool = param(True, doc="the law turns its commands into ring angles by the exact inverse of the "
+                                             "two-ring force map (flight_controller.allocation); false: linear, "
+                                             "commands clipped at 45 deg")
+    allocation_relative_min_deg: float = param(10.0, unit="deg", min=1.0, max=89.0,
+                                               doc="allocation: smallest |aft - forward| ring angle (rank is lost at 0)")
+    allocation_relative_max_deg: float = param(170.0, unit="deg", min=91.0, max=179.0,
+                                               doc="allocation: largest |aft - forward| ring angle (rank is lost at 180)")
     controller_rate_hz: float = param(100.0, unit="Hz", min=10.0, max=1000.0, doc="control loop rate")
     gains_file: str = param("gains/stabilization.toml", doc="gains file written by design, read by the controller")
 

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
+from flight_controller.allocation import Allocation
 from flight_controller.gains import Gains, GroupSpec, dumps
 from plant.drogue import dcm_from_quat, quat_to_euler
 from plant.dynamics import rhs
@@ -70,6 +71,26 @@ def load_fin_table(cfg: Config):
 def trim_angles(cfg: Config) -> tuple[float, float]:
     """Trim ring angles (delta_f, delta_a), rad: vertical resultant at alpha = beta = 0."""
     return vertical_trim(FinModelParams(), math.radians(cfg.fins.trim_relative_deg))
+
+
+def pair_force_ratio(tab) -> float:
+    """rho = F_aft / F_forward: each pair's resultant (CL, CY) magnitude at alpha = beta = 0,
+    averaged over its ring angle (the table's delta grid). The allocation's force model."""
+    one = np.zeros(6)
+    mags = []
+    for fin in range(2):
+        solo = tab.data.copy()
+        solo[1 - fin] = 0.0
+        t = tab._replace(data=solo)
+        m = []
+        for k in range(t.n_delta):
+            d = t.delta0_rad + k * t.ddelta_rad
+            fin_coefficients(t, 0.0, 0.0, d, d, one)
+            m.append(math.hypot(one[1], one[2]))
+        mags.append(float(np.mean(m)))
+    if mags[0] <= 0.0:
+        raise RuntimeError("the fin table's forward pair makes no force at alpha = beta = 0: no allocation possible")
+    return mags[1] / mags[0]
 
 
 def trim(cfg: Config, env=None):
@@ -356,6 +377,9 @@ def design(cfg: Config, progress=None) -> DesignResult:
         x_trim=x_trim, x_dev_max=x_dev_max,
         u_trim_rad=u0, A=Ad, B=Bd, K=K, groups=tuple(groups), failsafe_group="dgps",
         lqr_Q=Q, lqr_R=R, created_by="drogue-hil design 1",
+        allocation=Allocation(pair_force_ratio(tab), tuple(float(v) for v in u0),
+                              math.radians(d.allocation_relative_min_deg),
+                              math.radians(d.allocation_relative_max_deg)) if d.force_allocation else None,
     )
     full = control.sample_system(with_servo_lag(lin, sel, cfg.fins.servo_tau_s), dt, method="zoh")
     ctrl = observer_controller(Ad, Bd, Cm, K, Lall, dt)

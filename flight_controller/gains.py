@@ -42,6 +42,11 @@ errors). ``n`` states, ``p`` inputs, ``m_g`` measurements in group ``g``::
     [float.L]
     <g> = [[...]]                            # (n, m_g) x += L_g (y_g - y_trim_g - C_g x)
 
+    [allocation]                             # optional: the law allocates forces (flight_controller.allocation)
+    force_ratio = 0.94                       # aft / forward pair force
+    relative_min_rad = 0.17                  # clamp of |delta_a - delta_f|
+    relative_max_rad = 2.97
+
     [fixed]                                  # optional; written by dumps, checked on load
     word_bits, accumulator_bits, rounding, overflow, angle    # descriptive
     [fixed.format]  x, du, A, B, K = [int_bits, frac_bits]; [fixed.format.y|C|L] <g> = [...]
@@ -73,6 +78,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from flight_controller import toml_writer
+from flight_controller.allocation import Allocation, FixedAllocation
 from flight_controller.fixedpoint import (
     BAM_DEVIATION_FORMAT,
     MAX_SHIFT,
@@ -98,6 +104,7 @@ _META_KEYS = ("schema", "created_by", "dt_s", "state_names", "state_units", "inp
 _GROUP_KEYS = ("measurement_names", "units", "rate_hz", "timeout_s", "y_dev_max")
 _TRIM_KEYS = ("x_trim", "u_trim_rad", "y_trim")
 _FLOAT_KEYS = ("A", "B", "K", "C", "L")
+_ALLOCATION_KEYS = ("force_ratio", "relative_min_rad", "relative_max_rad")
 
 
 class GainsError(ValueError):
@@ -141,6 +148,12 @@ def _array(value: Any, shape: tuple[int, ...], key: str, source: str) -> np.ndar
         raise _error(source, key, f"non-finite value {a[index]} at index {list(index)}")
     a.setflags(write=False)
     return a
+
+
+def _number(value: Any, key: str, source: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise _error(source, key, f"expected a finite number, got {value!r}")
+    return float(value)
 
 
 def _positive(value: Any, key: str, source: str) -> float:
@@ -238,6 +251,8 @@ class Gains:
     lqr_Q: np.ndarray
     lqr_R: np.ndarray
     created_by: str = "unknown"
+    #: force allocation of the commands (None: the linear law, commands clipped at du_max_rad)
+    allocation: Allocation | None = None
     source: str = field(default="<memory>", compare=False)
 
     def __post_init__(self):
@@ -268,6 +283,11 @@ class Gains:
         if self.failsafe_group not in names:
             raise _error(src, "meta.failsafe_group",
                          f"{self.failsafe_group!r} is not one of the groups {list(names)}")
+        if self.allocation is not None:
+            if p != 2:
+                raise _error(src, "allocation", f"allocates two fin rings, the gains have {p} inputs")
+            if not np.array_equal(np.asarray(self.allocation.u_trim_rad), self.u_trim_rad):
+                raise _error(src, "allocation", "its trim angles differ from trim.u_trim_rad")
 
     def _checked_group(self, g: GroupSpec, n: int) -> GroupSpec:
         src, key = self.source, f"group.{g.name}"
@@ -356,9 +376,9 @@ def _table(document: Mapping[str, Any], key: str, expected: tuple[str, ...], sou
 
 def from_document(document: Mapping[str, Any], source: str = "<memory>") -> Gains:
     """Validate a parsed gains document (the dict ``tomllib`` returns) into :class:`Gains`."""
-    unknown = sorted(set(document) - {"meta", "group", "trim", "float", "fixed"})
+    unknown = sorted(set(document) - {"meta", "group", "trim", "float", "allocation", "fixed"})
     if unknown:
-        raise _error(source, unknown[0], "unknown table (expected meta, group, trim, float, fixed)")
+        raise _error(source, unknown[0], "unknown table (expected meta, group, trim, float, allocation, fixed)")
     meta = _table(document, "meta", _META_KEYS, source)
     if meta["schema"] != SCHEMA_VERSION or isinstance(meta["schema"], bool):
         raise _error(source, "meta.schema", f"unsupported schema {meta['schema']!r} (expected {SCHEMA_VERSION})")
@@ -377,7 +397,17 @@ def from_document(document: Mapping[str, Any], source: str = "<memory>") -> Gain
             rate_hz=g["rate_hz"], timeout_s=g["timeout_s"], y_trim=y_trim[name],
             y_dev_max=g["y_dev_max"], C=c_tab[name], L=l_tab[name],
         ))
+    allocation = None
+    if "allocation" in document:
+        al = _table(document, "allocation", _ALLOCATION_KEYS, source)
+        values = {k: _number(al[k], f"allocation.{k}", source) for k in _ALLOCATION_KEYS}
+        try:
+            allocation = Allocation(u_trim_rad=tuple(_array(trim["u_trim_rad"], (len(trim["u_trim_rad"]),),
+                                                            "trim.u_trim_rad", source)), **values)
+        except ValueError as exc:
+            raise _error(source, "allocation", str(exc)) from None
     gains = Gains(
+        allocation=allocation,
         dt_s=meta["dt_s"], state_names=meta["state_names"], state_units=meta["state_units"],
         input_names=meta["input_names"], x_trim=trim["x_trim"], x_dev_max=meta["x_dev_max"],
         u_trim_rad=trim["u_trim_rad"], A=flt["A"], B=flt["B"], K=flt["K"], groups=tuple(groups),
@@ -433,6 +463,7 @@ class FixedGains:
     K: FixedMatrix  #: x -> du (turns), i.e. K / (2*pi)
     u_trim_bam: np.ndarray  #: (p,) int64 binary angles
     groups: tuple[FixedGroup, ...]
+    allocation: FixedAllocation | None = None
 
     def dequantize(self) -> Gains:
         """The gains the fixed-point law actually applies, as floats (A, B, K, C, L, trims)."""
@@ -440,9 +471,12 @@ class FixedGains:
             replace(g, y_trim=fq.y_fmt.lsb * fq.y_trim, C=fq.C.to_float(), L=fq.L.to_float())
             for g, fq in zip(self.source.groups, self.groups)
         )
+        u_trim = bam_to_rad(self.u_trim_bam)
+        allocation = self.source.allocation
         return replace(
             self.source, A=self.A.to_float(), B=self.B.to_float() / TWO_PI,
-            K=self.K.to_float() * TWO_PI, u_trim_rad=bam_to_rad(self.u_trim_bam), groups=groups,
+            K=self.K.to_float() * TWO_PI, u_trim_rad=u_trim, groups=groups,
+            allocation=None if allocation is None else replace(allocation, u_trim_rad=tuple(u_trim)),
         )
 
 
@@ -476,6 +510,7 @@ def quantize(gains: Gains) -> FixedGains:
         B=_fixed_matrix(gains.B * TWO_PI, du_fmt, x_fmt, "float.B", src),
         K=_fixed_matrix(gains.K / TWO_PI, x_fmt, du_fmt, "float.K", src),
         u_trim_bam=rad_to_bam(gains.u_trim_rad), groups=tuple(groups),
+        allocation=None if gains.allocation is None else FixedAllocation.from_float(gains.allocation),
     )
 
 
@@ -509,6 +544,7 @@ def _fixed_document(fixed: FixedGains) -> dict[str, Any]:
             "y_dev_max": {g.name: g.y_dev_max.tolist() for g in groups},
             "C": {g.name: g.C.raw.tolist() for g in groups},
             "L": {g.name: g.L.raw.tolist() for g in groups},
+            **({"allocation": fixed.allocation.constants.tolist()} if fixed.allocation is not None else {}),
         },
     }
 
@@ -539,6 +575,10 @@ def to_document(gains: Gains) -> dict[str, Any]:
             "C": {g.name: g.C.tolist() for g in gains.groups},
             "L": {g.name: g.L.tolist() for g in gains.groups},
         },
+        **({"allocation": {"force_ratio": gains.allocation.force_ratio,
+                           "relative_min_rad": gains.allocation.relative_min_rad,
+                           "relative_max_rad": gains.allocation.relative_max_rad}}
+           if gains.allocation is not None else {}),
         "fixed": _fixed_document(quantize(gains)),
     }
 

@@ -12,6 +12,11 @@ Every tick (``dt_s``, 100 Hz), on deviations from trim:
    ``slew_rate_dps * dt_s`` (4 deg per tick at 400 deg/s); the new ``du`` is the signed angle
    from trim to the new command.
 
+With force allocation (the gains file's ``[allocation]``, :mod:`flight_controller.allocation`),
+step 3 limits ``du*`` to ``+-allocation_du_max_rad`` and turns it into the ring angles that
+produce the force ``F_0 + J du*`` exactly; step 4's ``du`` is then the equivalent linear input of
+the applied angles, ``J^-1 (F(u) - F_0)``, so the prediction sees the force the fins made.
+
 :class:`FloatLaw` is the float64 reference; :class:`FixedLaw` runs the same law on integers:
 :class:`FixedCore` holds only integers and uses no floating point (Q formats from
 :func:`flight_controller.gains.quantize`, 64-bit accumulators, round to nearest, saturation,
@@ -37,6 +42,7 @@ from typing import Mapping, NamedTuple
 import numba
 import numpy as np
 
+from flight_controller import allocation as alloc
 from flight_controller import fixedpoint as fp
 from flight_controller import measurements as sensor_driver
 from flight_controller import watchdog as wdk
@@ -168,7 +174,8 @@ class FloatLaw:
         """Overwrite the estimate and the last command (the watchdog state is kept)."""
         self._x = np.array(x_hat, dtype=np.float64).reshape(self.gains.n_states)
         self._u = wrap_angle(np.array(u_rad, dtype=np.float64).reshape(self.gains.n_inputs))
-        self._du = angle_diff(self._u, self.gains.u_trim_rad)
+        a = self.gains.allocation
+        self._du = angle_diff(self._u, self.gains.u_trim_rad) if a is None else np.clip(a.equivalent(self._u), -math.pi, math.pi)
 
     def _deviation(self, g: GroupSpec, y) -> np.ndarray | None:
         try:
@@ -208,13 +215,18 @@ class FloatLaw:
             elif verdict is Verdict.REJECT:
                 rejected.append(g.name)
         mode, stale = wd.status(now)
+        allocation = g_all.allocation
         if mode is Mode.FAILSAFE:
-            du_target = np.zeros(g_all.n_inputs)
+            target = wrap_angle(g_all.u_trim_rad)
+        elif allocation is not None:
+            lim = self.params.allocation_du_max_rad
+            target = allocation.allocate(np.clip(-(g_all.K @ x), -lim, lim))
         else:
             du_target = np.clip(-(g_all.K @ x), -self.params.du_max_rad, self.params.du_max_rad)
-        target = wrap_angle(g_all.u_trim_rad + du_target)
+            target = wrap_angle(g_all.u_trim_rad + du_target)
         self._u = rate_limit_angle(self._u, target, self._step_rad)
-        self._du = angle_diff(self._u, g_all.u_trim_rad)
+        self._du = (angle_diff(self._u, g_all.u_trim_rad) if allocation is None
+                    else np.clip(allocation.equivalent(self._u), -math.pi, math.pi))
         self._x = x
         return Command(now, self._u.copy(), fp.rad_to_bam(self._u), mode, x.copy(),
                        tuple(used), stale, tuple(rejected))
@@ -288,13 +300,15 @@ def _bam_diff(a, b):
 
 
 @numba.njit(cache=True)
-def _tick(x, du, u, A, B, C, L, K, rows, group_cfg, fuse, dev, cfg, u_trim, failsafe):
+def _tick(x, du, u, A, B, C, L, K, rows, group_cfg, fuse, dev, cfg, u_trim, failsafe, allocation):
     """One tick of the law on int64 (returns new ``x``, ``u``, ``du``).
 
     ``C`` (sum m_g, n) and ``L`` (n, sum m_g) stack the groups' matrices; group ``g`` owns
     rows/columns ``rows[g]:rows[g+1]``. ``group_cfg[g]`` = (C shift, L shift, y lo, y hi);
     ``fuse[g]`` says whether to correct with ``dev[rows[g]:rows[g+1]]``. ``cfg`` = (A shift,
-    B shift, x lo, x hi, K shift, du lo, du hi, du_max, max_step); ``failsafe``: hold trim.
+    B shift, x lo, x hi, K shift, du lo, du hi, du_max, max_step); ``failsafe``: hold trim;
+    ``allocation``: the constants of :func:`flight_controller.allocation.allocate_bam`, or empty
+    for the linear law.
     """
     n, p = A.shape[0], B.shape[1]
     a_shift, b_shift, x_lo, x_hi, k_shift, d_lo, d_hi, du_max, max_step = (
@@ -324,20 +338,30 @@ def _tick(x, du, u, A, B, C, L, K, rows, group_cfg, fuse, dev, cfg, u_trim, fail
     _matvec_into(kx, K, xn, k_shift, d_lo, d_hi)
     un = np.empty(p, np.int64)
     dun = np.empty(p, np.int64)
+    allocate = allocation.shape[0] > 0
+    targets = np.empty(p, np.int64)
+    if allocate and not failsafe:
+        targets[0], targets[1] = alloc.allocate_bam(_clamp(-kx[0], d_lo, d_hi), _clamp(-kx[1], d_lo, d_hi),
+                                                    allocation)
+    else:
+        for i in range(p):
+            target_dev = np.int64(0)
+            if not failsafe:
+                target_dev = _clamp(_clamp(-kx[i], d_lo, d_hi), -du_max, du_max)
+            targets[i] = (u_trim[i] + target_dev) & _BAM_MASK
     for i in range(p):
-        target_dev = np.int64(0)
-        if not failsafe:
-            target_dev = _clamp(_clamp(-kx[i], d_lo, d_hi), -du_max, du_max)
-        target = (u_trim[i] + target_dev) & _BAM_MASK
-        step = _clamp(_bam_diff(target, u[i]), -max_step, max_step)
+        step = _clamp(_bam_diff(targets[i], u[i]), -max_step, max_step)
         un[i] = (u[i] + step) & _BAM_MASK
         dun[i] = _bam_diff(un[i], u_trim[i])
+    if allocate:
+        dun[0], dun[1] = alloc.equivalent_bam(un[0], un[1], allocation, d_lo, d_hi)
     return xn, un, dun
 
 
 @numba.njit(cache=True)
 def _core_step(now, present, ok, stamps, y, y_trim, y_dev_max, newest_valid, last_used, timeouts,
-               failsafe_index, failsafe_timeout, x, du, u, A, B, C, L, K, rows, group_cfg, cfg, u_trim):
+               failsafe_index, failsafe_timeout, x, du, u, A, B, C, L, K, rows, group_cfg, cfg, u_trim,
+               allocation):
     """One whole tick of :meth:`FixedCore.step` on int64: sample checks, watchdog, :func:`_tick`.
 
     Per group ``g`` (order of the gains): ``present[g]`` it has a sample; ``ok[g]`` that sample
@@ -376,7 +400,7 @@ def _core_step(now, present, ok, stamps, y, y_trim, y_dev_max, newest_valid, las
                 rejected |= np.int64(1) << g
     mode, stale = wdk.status_kernel(newest_valid, timeouts, failsafe_index, failsafe_timeout, now)
     xn, un, dun = _tick(x, du, u, A, B, C, L, K, rows, group_cfg, fuse, dev, cfg, u_trim,
-                        mode == wdk.FAILSAFE_CODE)
+                        mode == wdk.FAILSAFE_CODE, allocation)
     for i in range(xn.shape[0]):
         x[i] = xn[i]
     for i in range(un.shape[0]):
@@ -407,6 +431,9 @@ class FixedCore:
         self._names = tuple(g.name for g in fixed.groups)
         self._u_trim = fixed.u_trim_bam
         self._du_max = int(fp.quantize(params.du_max_rad / TWO_PI, fixed.du_fmt))
+        #: allocation constants (empty: the linear law); integers, set up here from floats once
+        self._allocation = (np.zeros(0, np.int64) if fixed.allocation is None else fixed.allocation.with_limit(
+            int(fp.quantize(params.allocation_du_max_rad / TWO_PI, fixed.du_fmt))))
         self._max_step = int(fp.quantize(params.slew_rate_dps / 360.0 * gains.dt_s, fixed.du_fmt))
         self._n, self._p = gains.n_states, gains.n_inputs
         self._watchdog = _make_watchdog(gains, params.failsafe_timeout_s)
@@ -463,7 +490,15 @@ class FixedCore:
         fp.require_in_format(x, self._x_fmt, "x_raw")
         self._x = x.copy()
         self._u = fp.bam_wrap(fp.as_int_array(u_bam, "u_bam").reshape(self._p))
-        self._du = fp.bam_diff(self._u, self._u_trim)
+        self._du = self._equivalent(self._u)
+
+    def _equivalent(self, u_bam: np.ndarray) -> np.ndarray:
+        """The input deviation the prediction uses for the applied angles (2^-32 turn)."""
+        if not self._allocation.size:
+            return fp.bam_diff(u_bam, self._u_trim)
+        duf = self._du_fmt
+        return np.array(alloc.equivalent_bam(int(u_bam[0]), int(u_bam[1]), self._allocation,
+                                             duf.raw_min, duf.raw_max), dtype=np.int64)
 
     def _deviation(self, g: FixedGroup, y) -> np.ndarray | None:
         if y is None:
@@ -524,7 +559,7 @@ class FixedCore:
             now, self._present, self._ok, self._stamps, self._y_raw, self._y_trim_all,
             self._y_dev_max_all, wd.newest_valid_ns, wd.last_used_ns, wd.timeouts, wd.failsafe_index,
             wd.failsafe_timeout_ns, self._x, self._du, self._u, self._A.raw, self._B.raw, self._C_all,
-            self._L_all, self._K.raw, self._rows, self._group_cfg, self._cfg, self._u_trim)
+            self._L_all, self._K.raw, self._rows, self._group_cfg, self._cfg, self._u_trim, self._allocation)
         return RawCommand(now, u, _MODES[mode], x, self._names_in(used), self._names_in(stale),
                           self._names_in(rejected))
 
@@ -566,12 +601,15 @@ class FixedCore:
                 rejected.append(g.name)
         mode, stale = wd.status(now)
         if mode is Mode.FAILSAFE:
-            du_target = np.zeros(self._p, dtype=np.int64)
+            target = fp.bam_add(self._u_trim, np.zeros(self._p, dtype=np.int64))
+        elif self._allocation.size:
+            d = fp.neg(fp.matvec(self._K, x, xf, duf), duf)
+            target = np.array(alloc.allocate_bam(int(d[0]), int(d[1]), self._allocation), dtype=np.int64)
         else:
             du_target = np.clip(fp.neg(fp.matvec(self._K, x, xf, duf), duf), -self._du_max, self._du_max)
-        target = fp.bam_add(self._u_trim, du_target)
+            target = fp.bam_add(self._u_trim, du_target)
         self._u = fp.rate_limit_bam(self._u, target, self._max_step)
-        self._du = fp.bam_diff(self._u, self._u_trim)
+        self._du = self._equivalent(self._u)
         self._x = x
         return RawCommand(now, self._u.copy(), mode, x.copy(), tuple(used), stale, tuple(rejected))
 

@@ -32,6 +32,12 @@ PARAMS: tuple[ParamSpec, ...] = (
         "admissible commands never leaves the admissible arc.",
     ),
     ParamSpec(
+        "allocation_du_max_rad", "rad", 1.5, 0.01, 2.0,
+        "With force allocation (gains file [allocation]): limit of each linear command before it "
+        "is read as a force request F_0 + J du. 1.5 rad asks for up to about the whole force disc "
+        "of the two rings; the allocation itself keeps every request reachable.",
+    ),
+    ParamSpec(
         "slew_rate_dps", "deg/s", 400.0, 1.0, 3600.0,
         "Symmetric shaft slew-rate limit (paper section 3.4: 400 deg/s, i.e. 4 deg per 10 ms tick).",
     ),
@@ -58,6 +64,7 @@ class LawParams:
     """Validated parameter values (defaults from :data:`PARAMS`)."""
 
     du_max_rad: float = _SPECS["du_max_rad"].default
+    allocation_du_max_rad: float = _SPECS["allocation_du_max_rad"].default
     slew_rate_dps: float = _SPECS["slew_rate_dps"].default
     failsafe_timeout_s: float = _SPECS["failsafe_timeout_s"].default
     source: str = "<defaults>"

@@ -32,11 +32,12 @@ from link.keys import Keys
 from link.messages import Decoder, Encoder, Stream
 from link.samples import CONTROLLER, AttitudeSample, Heartbeat, ImuSample, State
 from link.signing import SigningKey
-from link.transport import ImpairedPublisher, Publisher, Subscriber
+from link.transport import ImpairedPublisher, Publisher, Subscriber, by_msg_id, frame_msg_id, split_frames
 
 from .runner import ControllerSide
 from .watchdog import Mode
 
+_T = []
 _SENSOR_STREAMS = (Stream.IMU, Stream.ATTITUDE, Stream.DGPS)
 
 
@@ -73,13 +74,18 @@ class ControllerProcess:
         self.pub_rec = Publisher(session, keys.telemetry("controller"), block=block)
         self.pub_events = Publisher(session, keys.telemetry("events"), block=True)
         self.pub_link = Publisher(session, keys.telemetry("link/controller"), block=block)
-        self.sub_sensors = Subscriber(session, keys.sensors_all, fifo=100_000)
-        self.sub_step = Subscriber(session, keys.step, fifo=100_000)
+        if realtime:
+            self.sub_sensors = Subscriber(session, keys.sensors_all, fifo=100_000)
+        else:  # one payload per step: the step's sensor frames, then its marker (see link.keys)
+            self.sub_step = Subscriber(session, keys.lockstep, fifo=100_000)
         self.sub_hb = Subscriber(session, keys.heartbeat("plant"), fifo=1000)
         self.sub_info = Subscriber(session, keys.telemetry("run_info"), ring=1)
         self.keys = keys
         self.decoders = {keys.of(s.value): Decoder(s) for s in _SENSOR_STREAMS}
         self.dec_step = Decoder(Stream.STEP)
+        # the key each frame of a lockstep payload would have travelled on alone
+        self._key_of_msg = by_msg_id({s: keys.of(s.value) for s in _SENSOR_STREAMS})
+        self._step_msg = next(iter(by_msg_id({Stream.STEP: None})))
         # liveness, not data: a repeated stamp (the POWEROFF beat right after the last periodic one)
         # must still count
         self.dec_hb = Decoder(Stream.HEARTBEAT, drop_stale=False)
@@ -119,16 +125,17 @@ class ControllerProcess:
         self.pub_hb.put(self.enc.encode(Heartbeat(max(t_ns, 0), CONTROLLER.name, state)))
 
     # input -------------------------------------------------------------------------------------
-    def _ingest(self, r) -> None:
+    def _ingest(self, key: str, payload: bytes, receive_ns: int) -> None:
+        """One sensor frame as received on ``key`` (in lockstep: the key it stands for)."""
         self.frames_received += 1
-        dec = self.decoders.get(r.key)
-        sample = dec.decode(r.payload) if dec is not None else None
+        dec = self.decoders.get(key)
+        sample = dec.decode(payload) if dec is not None else None
         if sample is None:
             return
         if self._epoch is None:  # standalone realtime controller: first sample fixes the epoch
-            self._epoch = r.receive_ns - sample.t_ns
+            self._epoch = receive_ns - sample.t_ns
         if isinstance(sample, (ImuSample, AttitudeSample)) and self.opt.mode == "realtime":
-            self.sensor_latency_ns.append(r.receive_ns - self._epoch - sample.t_ns)
+            self.sensor_latency_ns.append(receive_ns - self._epoch - sample.t_ns)
         self.side.offer(sample)
 
     def _plant_epoch(self) -> int | None:
@@ -155,7 +162,9 @@ class ControllerProcess:
         c0 = time.perf_counter_ns()
         cmd = self.side.tick(now_ns)
         compute = time.perf_counter_ns() - c0
+        if _T: _T[-1].append(time.monotonic_ns())
         self.pub_cmd.put(self.enc.encode(cmd))
+        if _T: _T[-1].append(time.monotonic_ns())
         self.commands_sent += 1
         if self.opt.mode == "realtime":
             time.sleep(50e-6)  # let the put leave before the bookkeeping below (zenoh needs the GIL)
@@ -246,26 +255,33 @@ class ControllerProcess:
     def _lockstep_loop(self) -> None:
         wait = self.opt.peer_timeout_s
         t_k = 0
+        key_of_msg, step_msg = self._key_of_msg, self._step_msg
         while not self._stop.is_set():
             r = self.sub_step.recv(timeout_s=wait)
+            if r is not None: _T.append([r.receive_ns, time.monotonic_ns()])
             if r is None:
                 self._lost(t_k, "no step marker")
                 return
-            m = self.dec_step.decode(r.payload)
+            m = None
+            for frame in split_frames(r.payload):
+                msg = frame_msg_id(frame)
+                if msg == step_msg:
+                    m = self.dec_step.decode(frame)
+                else:  # a frame of no sensor stream is counted, then rejected as before
+                    self._ingest(key_of_msg.get(msg, ""), frame, r.receive_ns)
             if m is None:
                 continue
             t_k = m.t_ns
-            deadline = time.monotonic() + wait
-            while self.frames_received < m.frames_sent:
-                s = self.sub_sensors.recv(timeout_s=max(deadline - time.monotonic(), 0.0))
-                if s is None:
-                    self._lost(t_k, f"{m.frames_sent - self.frames_received} sensor frame(s) missing")
-                    return
-                self._ingest(s)
+            if self.frames_received < m.frames_sent:  # a step's frames all come with its marker
+                self._lost(t_k, f"{m.frames_sent - self.frames_received} sensor frame(s) missing")
+                return
+            _T[-1].append(time.monotonic_ns())
             if m.final:
                 self.plant_done = True
+                import json; json.dump(_T, open("/tmp/fc_T.json","w"))
                 return
             self._send(t_k, None)
+            _T[-1].append(time.monotonic_ns())
 
     def _realtime(self) -> None:
         import sys
@@ -291,7 +307,7 @@ class ControllerProcess:
             if r is None:
                 self._lost(0, "no sensor data")
                 return
-            self._ingest(r)
+            self._ingest(r.key, r.payload, r.receive_ns)
         pacer = Pacer(self.opt.tick_ns, self._epoch, spin_ns=int(self.opt.spin_us * 1e3),
                       phase_ns=self.opt.phase_ns, miss_ns=self.opt.tick_ns // 10)
         self.loop_stats = pacer.stats
@@ -303,7 +319,7 @@ class ControllerProcess:
             lateness = pacer.stats.lateness_ns[-1]
             batch = self.sub_sensors.drain()
             for r in batch:
-                self._ingest(r)
+                self._ingest(r.key, r.payload, r.receive_ns)
             if batch:
                 last_data_ns = time.monotonic_ns()
             self._plant_heartbeats()

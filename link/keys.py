@@ -8,8 +8,15 @@ Every key lives under one prefix, by default ``drogue/<run_id>``::
     <prefix>/cmd/fins             HIL_ACTUATOR_CONTROLS (signed)  controller -> plant
     <prefix>/heartbeat/<component>  HEARTBEAT          every process
     <prefix>/truth/state          HIL_STATE_QUATERNION plant -> telemetry
-    <prefix>/sync/step            TIMESYNC (lockstep step marker)  plant -> controller
+    <prefix>/sync/lockstep        one lockstep step: the step's sensor frames, then its
+                                  TIMESYNC step marker, concatenated in one payload
+                                                       plant -> controller (lockstep only)
+    <prefix>/sync/step            TIMESYNC (lockstep step marker); travels inside sync/lockstep,
+                                  the recorder files the markers under this key
     <prefix>/telemetry/<name>     anything a process publishes for the recorder only
+
+In lockstep the sensor frames travel inside ``sync/lockstep``, not on ``sensors/*``; the recorder
+files each of them under its sensor key, so a recording does not depend on the mode.
 
 The prefix and every name must form a concrete Zenoh key expression: non-empty chunks separated by
 ``/`` (no leading, trailing or doubled slash), none of the characters ``* $ ? #`` (wildcards and the
@@ -114,6 +121,13 @@ class Keys:
     @property
     def step(self) -> str:
         return self._join("sync", "step")
+
+    @property
+    def lockstep(self) -> str:
+        """A lockstep step in one payload: the frames the sensor keys would carry one by one, then
+        the step marker (:func:`link.transport.split_frames` takes it apart). One put per step
+        instead of five: a Zenoh put costs ~35 us of the publishing thread here."""
+        return self._join("sync", "lockstep")
 
     def heartbeat(self, component: str) -> str:
         """Heartbeat key of one component (a single chunk, e.g. ``"plant"``)."""

@@ -230,7 +230,8 @@ class Publisher:
         self.sent = 0
 
     def put(self, payload: bytes | bytearray | memoryview) -> None:
-        """Publish ``payload`` (one MAVLink frame by the bench's convention)."""
+        """Publish ``payload`` (one MAVLink frame by the bench's convention; several, joined with
+        :func:`join_frames`, on the lockstep key)."""
         self._pub.put(bytes(payload))
         self.sent += 1
 
@@ -355,6 +356,55 @@ class Subscriber:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+# several frames in one payload --------------------------------------------------------------------
+_MAV2_MARKER = 0xFD
+_MAV2_OVERHEAD = 12  # header 10 + checksum 2
+_MAV2_SIGNATURE = 13
+
+
+def join_frames(frames: Iterable[bytes]) -> bytes:
+    """One payload holding ``frames`` (complete MAVLink 2 frames) back to back, in order."""
+    return b"".join(frames)
+
+
+def split_frames(payload: bytes) -> list[bytes]:
+    """The MAVLink 2 frames of a :func:`join_frames` payload, in order, cut at their own lengths.
+
+    Only the framing is read here (marker, payload length, signed flag); checking each frame is the
+    decoder's job. A piece that does not start with a MAVLink 2 marker, or is shorter than its
+    header says, comes back whole with everything after it, so the decoder rejects (and counts)
+    it instead of this function inventing frame boundaries.
+    """
+    out, i, n = [], 0, len(payload)
+    while i < n:
+        end = i + _MAV2_OVERHEAD
+        if payload[i] == _MAV2_MARKER and i + 3 <= n:
+            end += payload[i + 1] + (_MAV2_SIGNATURE if payload[i + 2] & 1 else 0)
+        if payload[i] != _MAV2_MARKER or end > n:
+            out.append(payload[i:])
+            break
+        out.append(payload[i:end])
+        i = end
+    return out
+
+
+def frame_msg_id(frame: bytes) -> int | None:
+    """The message id in a MAVLink 2 header (None when ``frame`` is too short or not MAVLink 2)."""
+    if len(frame) < 10 or frame[0] != _MAV2_MARKER:
+        return None
+    return frame[7] | frame[8] << 8 | frame[9] << 16
+
+
+def by_msg_id(targets: dict) -> dict:
+    """``{Stream: target}`` re-keyed by the message id each stream travels as, so that a consumer
+    of :func:`split_frames` finds the decoder (or key) of a frame from :func:`frame_msg_id`."""
+    # link.messages is the one definition of which message a stream carries (read from its table:
+    # it has no public accessor for the id)
+    from link.messages import _CODECS
+
+    return {_CODECS[s].msg_id: t for s, t in targets.items()}
 
 
 # impairment in wall time ------------------------------------------------------------------------

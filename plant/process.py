@@ -35,8 +35,9 @@ from link.keys import Keys
 from link.messages import Decoder, Encoder, Stream, stream_of
 from link.samples import PLANT, FinCommand, Heartbeat, State, StepMarker
 from link.signing import SigningKey
-from link.transport import ImpairedPublisher, Publisher, Subscriber
+from link.transport import ImpairedPublisher, Publisher, Subscriber, join_frames
 
+_T = []
 _SENSOR_STREAMS = (Stream.IMU, Stream.ATTITUDE, Stream.DGPS)
 _HEARTBEAT_NS = 1_000_000_000
 _LINK_STATS_NS = 1_000_000_000
@@ -134,12 +135,16 @@ class PlantProcess:
         block = not realtime
         seeds = {Stream.IMU: 11, Stream.ATTITUDE: 12, Stream.DGPS: 13}
         self.pubs = {}
-        for st in _SENSOR_STREAMS:
-            pub = Publisher(session, keys.of(st.value), block=True)
-            # one wall-time channel per stream, each seeded from the run seed and the stream
-            self.pubs[st] = ImpairedPublisher(pub, options.up if realtime else NONE, (options.seed, seeds[st]))
+        self.pub_step = None
+        if realtime:
+            for st in _SENSOR_STREAMS:
+                pub = Publisher(session, keys.of(st.value), block=True)
+                # one wall-time channel per stream, each seeded from the run seed and the stream
+                self.pubs[st] = ImpairedPublisher(pub, options.up, (options.seed, seeds[st]))
+        else:  # a whole step (its sensor frames and marker) in one put: see link.keys
+            self.pub_step = Publisher(session, keys.lockstep, block=True)
+        self.sent = dict.fromkeys(_SENSOR_STREAMS, 0)  # sensor frames handed to the link, per stream
         self.pub_truth = Publisher(session, keys.truth, block=block)
-        self.pub_step = Publisher(session, keys.step, block=True)
         self.pub_hb = Publisher(session, keys.heartbeat(PLANT.name), block=True)
         self.pub_rec = Publisher(session, keys.telemetry("plant"), block=block)
         self.pub_events = Publisher(session, keys.telemetry("events"), block=True)
@@ -177,9 +182,24 @@ class PlantProcess:
         self.pub_hb.put(self.enc.encode(Heartbeat(t_ns, PLANT.name, state)))
 
     def publish_samples(self, samples) -> None:
+        """Realtime: each sensor frame on its own key, through its wall-time impaired publisher."""
         for smp in samples:
-            self.pubs[stream_of(smp)].put(self.enc.encode(smp))
+            st = stream_of(smp)
+            self.pubs[st].put(self.enc.encode(smp))
+            self.sent[st] += 1
             self.frames_sent += 1
+
+    def publish_step(self, samples, marker_t_ns: int, final: bool) -> None:
+        """Lockstep: the step's sensor frames, then its marker counting every frame sent so far, as
+        one payload (the frames are encoded exactly as :meth:`publish_samples` encodes them)."""
+        enc, sent = self.enc.encode, self.sent
+        frames = []
+        for smp in samples:
+            frames.append(enc(smp))
+            sent[stream_of(smp)] += 1
+        self.frames_sent += len(frames)
+        frames.append(enc(StepMarker(marker_t_ns, self.frames_sent, final)))
+        self.pub_step.put(join_frames(frames))
 
     def publish_outputs(self) -> None:
         recs, truths, events = self.side.take_outputs()
@@ -208,7 +228,7 @@ class PlantProcess:
             self.heartbeat(t_ns, State.CRITICAL if self.side.failsafe else state)
             self._next_hb += _HEARTBEAT_NS
         if t_ns >= self._next_link:
-            sent = [self.pubs[s].stats.sent for s in _SENSOR_STREAMS]
+            sent = [self.sent[s] for s in _SENSOR_STREAMS]
             if self.opt.mode == "lockstep":  # the link is the sim-time channel: its delays
                 lat = self.side.down.stats.latency_ns[self._link_lat_mark:]
                 self._link_lat_mark = len(self.side.down.stats.latency_ns)
@@ -233,7 +253,8 @@ class PlantProcess:
             self.heartbeat(0, State.BOOT)
             have_ctrl = have_ctrl or any(self.dec_hb.decode(r.payload) is not None for r in self.sub_hb.drain())
             have_rec = not self.opt.wait_for_recorder or self.pub_rec.matching
-            if have_ctrl and have_rec and self.pubs[Stream.IMU].publisher.matching:
+            sensors = self.pub_step if self.pub_step is not None else self.pubs[Stream.IMU].publisher
+            if have_ctrl and have_rec and sensors.matching:
                 break
             if self.stop.event.is_set():
                 raise RuntimeError(f"plant: stopped by {self.stop.reason} while waiting for the other processes")
@@ -281,11 +302,19 @@ class PlantProcess:
             self._lockstep_loop()
 
     def _lockstep_loop(self) -> None:
+        try:
+            self._lockstep_loop1()
+        finally:
+            import json; json.dump(_T, open("/tmp/plant_T.json","w"))
+
+    def _lockstep_loop1(self) -> None:
         side, wait_s = self.side, self.opt.peer_timeout_s
         for t_k in range(side.tick_ns, side.end_ns + 1, side.tick_ns):
-            self.publish_samples(side.advance_to(t_k))
+            samples = side.advance_to(t_k)
             final = t_k == side.end_ns or self.stop.event.is_set()
-            self.pub_step.put(self.enc.encode(StepMarker(t_k, self.frames_sent, final)))
+            _T.append([time.monotonic_ns()])
+            self.publish_step(samples, t_k, final)
+            _T[-1].append(time.monotonic_ns())
             # telemetry while the controller computes: the two overlap instead of queueing
             self.publish_outputs()
             self._periodic(t_k)
@@ -293,13 +322,16 @@ class PlantProcess:
                 if self.stop.event.is_set():
                     self.event(t_k, "warning", f"plant: stopped early by {self.stop.reason}")
                 break
+            _T[-1].append(time.monotonic_ns())
             if self.controller_alive:
                 self._await_command(t_k, wait_s)
+            _T[-1].append(time.monotonic_ns())
 
     def _await_command(self, t_k: int, wait_s: float) -> None:
         deadline = time.monotonic() + wait_s
         while True:
             r = self.sub_cmd.recv(timeout_s=max(deadline - time.monotonic(), 0.0))
+            if r is not None: _T[-1] += [r.receive_ns, time.monotonic_ns()]
             if r is None:
                 self.controller_alive = False
                 self.controller_lost_at_ns = t_k

@@ -9,7 +9,8 @@ both files to the OS, so a crash loses at most what arrived since the last flush
 
 What is decoded how:
 
-* MAVLink keys (``sensors/*``, ``truth/state``, ``cmd/fins``, ``heartbeat/<c>``, ``sync/step``):
+* MAVLink keys (``sensors/*``, ``truth/state``, ``cmd/fins``, ``heartbeat/<c>``, ``sync/step``;
+  a ``sync/lockstep`` payload is taken apart and each frame filed under the key it stands for):
   :class:`link.messages.Decoder`, one per key; the fin commands are checked against the run's
   signing key. Nothing is dropped as stale: the recorder logs what arrived, duplicates included
   (counted in the decoder's statistics). Rejected frames are counted per reason and reported as
@@ -39,9 +40,11 @@ import numpy as np
 import rerun as rr
 
 from link import records
+from link.keys import Keys
 from link.messages import Decoder, DecodeStats, Stream
 from link.samples import PLANT, State
 from link.signing import DEFAULT_KEY_ENV, SigningKey, SigningKeyError
+from link.transport import by_msg_id, frame_msg_id, split_frames
 
 from . import scene
 from .blueprint import default_blueprint
@@ -50,6 +53,10 @@ from .tlog import TlogWriter
 APPLICATION_ID = "drogue-hil"
 _STREAM_OF_KEY = {"sensors/imu": Stream.IMU, "sensors/attitude": Stream.ATTITUDE, "sensors/dgps": Stream.DGPS,
                   "truth/state": Stream.TRUTH, "cmd/fins": Stream.FINS, "sync/step": Stream.STEP}
+# a lockstep step in one payload (link.keys): each frame is filed under the key it stands for
+_LOCKSTEP_KEY = Keys("p").lockstep[len("p/"):]
+_KEY_OF_MSG = by_msg_id({st: k for k, st in _STREAM_OF_KEY.items()
+                         if st in (Stream.IMU, Stream.ATTITUDE, Stream.DGPS, Stream.STEP)})
 _TEXT_LEVEL = {"info": "INFO", "warning": "WARN", "error": "ERROR"}
 _MAV_V2 = 0xFD
 
@@ -59,6 +66,21 @@ def _frame_complete(buf: bytes) -> bool:
     if len(buf) < 12 or buf[0] != _MAV_V2:
         return False
     return len(buf) == 12 + buf[1] + (13 if buf[2] & 1 else 0)
+
+
+def _unbundled(batch: list[tuple[str, bytes, int]]) -> list[tuple[str, bytes, int]]:
+    """``batch`` with every lockstep payload replaced by its frames, each under the key it stands
+    for (a frame of no sensor stream or marker stays on the lockstep key: rejected as unknown)."""
+    if not any(key == _LOCKSTEP_KEY for key, _, _ in batch):
+        return batch
+    out = []
+    for key, payload, recv_ns in batch:
+        if key != _LOCKSTEP_KEY:
+            out.append((key, payload, recv_ns))
+            continue
+        for frame in split_frames(payload):
+            out.append((_KEY_OF_MSG.get(frame_msg_id(frame), key), frame, recv_ns))
+    return out
 
 
 def _jsonable(v):
@@ -185,6 +207,7 @@ class Recorder:
             t0 = time.perf_counter()
             with self._lock:
                 batch, self._buffer = self._buffer, []
+            batch = _unbundled(batch)
             rows: dict[str, _Columns] = defaultdict(_Columns)
             strips = _Columns()
             drogue = _Columns()

@@ -22,6 +22,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from flight_controller import allocation as allocation_module
 from flight_controller import fixedpoint as fp
 from flight_controller import law as law_module
 from flight_controller import watchdog as watchdog_module
@@ -558,7 +559,7 @@ def test_misuse_raises(make):
 
 
 def test_parameter_table_and_validation():
-    assert {p.name for p in PARAMS} == {"du_max_rad", "slew_rate_dps", "failsafe_timeout_s"}
+    assert {p.name for p in PARAMS} == {"du_max_rad", "allocation_du_max_rad", "slew_rate_dps", "failsafe_timeout_s"}
     defaults = LawParams()
     for p in PARAMS:
         assert p.min <= p.default <= p.max and p.unit and p.description
@@ -654,7 +655,7 @@ def test_gains_that_could_overflow_int64_take_the_exact_toolkit_path():
 
 def _integer_kernels():
     """Every compiled function of the integer core (law and watchdog modules)."""
-    return [v for module in (law_module, watchdog_module) for v in vars(module).values()
+    return [v for module in (law_module, watchdog_module, allocation_module) for v in vars(module).values()
             if hasattr(v, "py_func") and hasattr(v, "inspect_llvm")]
 
 
@@ -683,13 +684,22 @@ def test_compiled_kernels_use_no_floating_point():
     wd, n_groups = core._watchdog, len(FIXED.groups)
     fuse, dev = np.ones(n_groups, dtype=np.bool_), np.zeros(core._C_all.shape[0], dtype=np.int64)
     state = (core._x.copy(), core._du.copy(), core._u.copy())
+    # the allocation's constants as the law passes them (integers built once from the floats)
+    alloc = allocation_module.FixedAllocation.from_float(allocation_module.Allocation(
+        0.94, (math.radians(-43.3), math.radians(46.7)), math.radians(10.0), math.radians(170.0))).with_limit(1 << 28)
+    assert alloc.dtype == np.int64
     tick_args = (*state, core._A.raw, core._B.raw, core._C_all, core._L_all, core._K.raw, core._rows,
-                 core._group_cfg, fuse, dev, core._cfg, core._u_trim, False)
+                 core._group_cfg, fuse, dev, core._cfg, core._u_trim, False, alloc)
     step_args = (TICK_NS, core._present, core._ok, core._stamps, core._y_raw, core._y_trim_all,
                  core._y_dev_max_all, wd.newest_valid_ns.copy(), wd.last_used_ns.copy(), wd.timeouts,
                  wd.failsafe_index, wd.failsafe_timeout_ns, *state, *tick_args[3:10], core._cfg,
-                 core._u_trim)
+                 core._u_trim, alloc)
+    for kernel in (allocation_module.allocate_bam, allocation_module.equivalent_bam, allocation_module.atan2_bam,
+                   allocation_module.sincos_bam, allocation_module.isqrt):
+        assert kernel in kernels
     irs = (_fresh_llvm(law_module._tick, *tick_args) + _fresh_llvm(law_module._core_step, *step_args)
+           + _fresh_llvm(allocation_module.allocate_bam, 12345, -67890, alloc)
+           + _fresh_llvm(allocation_module.equivalent_bam, 1 << 30, 3 << 30, alloc, -(1 << 31), (1 << 31) - 1)
            + _fresh_llvm(watchdog_module.offer_kernel, wd.newest_valid_ns.copy(), wd.last_used_ns.copy(),
                          wd.timeouts, 0, 5, TICK_NS, True)
            + _fresh_llvm(watchdog_module.status_kernel, wd.newest_valid_ns, wd.timeouts, 0, 7, TICK_NS))

@@ -1,0 +1,330 @@
+r"""Fin control allocation: the exact inverse of the two-ring force map, in float and in integers.
+
+Each fin pair k pushes the drogue with a force of nearly fixed size F_k whose direction its ring
+angle sets (:mod:`plant.fins.model`): in the drogue's (Y, Z) plane, normalized by the forward
+pair's force,
+
+.. math:: F(\delta_f, \delta_a) = v(\delta_f) + \rho\, v(\delta_a), \quad
+          v(\delta) = (-\sin\delta, -\cos\delta), \quad \rho = F_a / F_f .
+
+The LQR works on small deviations du of the ring angles from trim, where the force changes by
+J du (J the Jacobian at trim). Read as a *force* request, T = F_0 + J du, its command can be
+met exactly far beyond the linear range: the two rings then turn to whatever angles give the
+resultant T. With the complex notation y + iz, F = -i e^{-i\delta_f}(1 + \rho e^{-i\Delta}),
+\Delta = \delta_a - \delta_f, so
+
+.. math:: \cos\Delta = \frac{|T|^2 - 1 - \rho^2}{2\rho}, \qquad
+          \delta_f = -\arg(iT) + \arg(1 + \rho e^{-i\Delta}), \qquad \delta_a = \delta_f + \Delta,
+
+with \Delta on the trim's side (its sign) and |\Delta| clamped to [relative_min, relative_max],
+away from 0 and pi where the map loses rank. A request beyond the reachable ring of forces gets
+the largest (or smallest) resultant in its direction. Near trim the allocation is the identity
+to first order, so the linear design and its margins are unchanged; what changes is the large
+signal: the ring travel is no longer clipped at the limit of the linearization (45 deg), and the
+whole force disc is reachable (about 3x the force the clipped law could use, measured on the
+bow-wave scenario).
+
+The observer must see what the fins actually did: after the rate limiter, the applied angles
+map back to the *equivalent* linear input du_eq = J^{-1} (F(u) - F_0), which is what the
+model's B multiplies.
+
+:class:`Allocation` is the float64 reference. :class:`FixedAllocation` holds the same constants
+as integers and :func:`allocate_bam` / :func:`equivalent_bam` run the law's integer path:
+forces in Q28, CORDIC for atan2 and sin/cos on binary angles (2^32 per turn), an integer square
+root; no floating point.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+__all__ = ["Allocation", "FixedAllocation", "allocate_bam", "atan2_bam", "equivalent_bam", "isqrt",
+           "sincos_bam"]
+
+FORCE_FRAC = 28  #: Q28 forces (normalized by the forward pair): |T| < 8 keeps squares in int64
+UNIT_FRAC = 30  #: sin/cos results
+_CORDIC_FRAC = 56  #: internal precision of the rotation iterations
+_TURN = 1 << 32
+_HALF = 1 << 31
+_QUARTER = 1 << 30
+_MASK = _TURN - 1
+_ITER = 32
+#: atan(2^-i) in binary angles
+_ATAN_BAM = np.array([round(math.atan(2.0 ** -i) / (2.0 * math.pi) * _TURN) for i in range(_ITER)], dtype=np.int64)
+#: 1 / prod sqrt(1 + 2^-2i): the rotation mode starts from this so that it ends on the unit circle
+_CORDIC_K = math.prod(1.0 / math.sqrt(1.0 + 2.0 ** (-2 * i)) for i in range(_ITER))
+_K_Q56 = round(_CORDIC_K * 2.0 ** _CORDIC_FRAC)
+
+# layout of the integer constants array (FixedAllocation.constants)
+_F0Y, _F0Z, _J, _JI, _RHO, _ONE_RHO2, _INV2RHO, _C_LO, _C_HI, _SIGN, _DU_MAX = 0, 1, 2, 6, 10, 11, 12, 13, 14, 15, 16
+N_CONSTANTS = 17
+_J_SHIFT = FORCE_FRAC + 32 - FORCE_FRAC  # J (Q28 force per turn) times du (2^-32 turn) -> Q28
+_JI_FRAC = 30
+_JI_SHIFT = _JI_FRAC + FORCE_FRAC - 32  # J^-1 (Q30 turn per force) times force (Q28) -> 2^-32 turn
+
+
+def _v(d: float) -> np.ndarray:
+    return np.array([-math.sin(d), -math.cos(d)])
+
+
+def _dv(d: float) -> np.ndarray:
+    return np.array([-math.cos(d), math.sin(d)])
+
+
+def _wrap_pi(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@dataclass(frozen=True)
+class Allocation:
+    """The allocation in float64 (reference).
+
+    Parameters
+    ----------
+    force_ratio : float
+        rho = F_aft / F_forward, in [0.1, 1.5].
+    u_trim_rad : array (2,)
+        Trim ring angles (forward, aft), rad.
+    relative_min_rad, relative_max_rad : float
+        Clamp of |delta_a - delta_f|, 0 < min < max < pi; the trim's relative angle lies inside.
+    """
+
+    force_ratio: float
+    u_trim_rad: tuple[float, float]
+    relative_min_rad: float
+    relative_max_rad: float
+
+    def __post_init__(self):
+        rho, lo, hi = self.force_ratio, self.relative_min_rad, self.relative_max_rad
+        if not (math.isfinite(rho) and 0.1 <= rho <= 1.5):
+            raise ValueError(f"allocation.force_ratio = {rho!r}: must be in [0.1, 1.5]")
+        if not (0.0 < lo < hi < math.pi):
+            raise ValueError(f"allocation relative angles [{lo!r}, {hi!r}] rad: need 0 < min < max < pi")
+        u = tuple(float(x) for x in self.u_trim_rad)
+        object.__setattr__(self, "u_trim_rad", u)
+        rel = abs(_wrap_pi(u[1] - u[0]))
+        if not lo <= rel <= hi:
+            raise ValueError(f"trim relative ring angle {math.degrees(rel):.2f} deg lies outside the "
+                             f"allocation's [{math.degrees(lo):.2f}, {math.degrees(hi):.2f}] deg")
+
+    @property
+    def sign(self) -> int:
+        """Side of the relative angle the trim is on (+1: aft ring ahead of the forward one)."""
+        return 1 if _wrap_pi(self.u_trim_rad[1] - self.u_trim_rad[0]) >= 0 else -1
+
+    @property
+    def trim_force(self) -> np.ndarray:
+        """F_0, (2,) normalized."""
+        return self.force(np.asarray(self.u_trim_rad))
+
+    @property
+    def jacobian(self) -> np.ndarray:
+        """J = dF/du at trim, (2, 2), normalized force per rad."""
+        f, a = self.u_trim_rad
+        return np.column_stack([_dv(f), self.force_ratio * _dv(a)])
+
+    def force(self, u_rad) -> np.ndarray:
+        """F(u), (2,): the resultant of both pairs in the drogue's (Y, Z) plane, normalized."""
+        return _v(float(u_rad[0])) + self.force_ratio * _v(float(u_rad[1]))
+
+    def allocate(self, du_rad) -> np.ndarray:
+        """Ring angles in [0, 2 pi) (2,) that produce the force F_0 + J du (or its reachable nearest in direction)."""
+        rho = self.force_ratio
+        t = self.trim_force + self.jacobian @ np.asarray(du_rad, dtype=float)
+        c = (t @ t - 1.0 - rho * rho) / (2.0 * rho)
+        c = min(max(c, math.cos(self.relative_max_rad)), math.cos(self.relative_min_rad))
+        s = self.sign * math.sqrt(1.0 - c * c)
+        delta = math.atan2(s, c)
+        d_f = math.atan2(-rho * s, 1.0 + rho * c) - math.atan2(t[0], -t[1])
+        return np.mod(np.array([d_f, d_f + delta]), 2.0 * math.pi)
+
+    def equivalent(self, u_rad) -> np.ndarray:
+        """du_eq = J^-1 (F(u) - F_0), (2,) rad: the linear input the applied angles amount to."""
+        return np.linalg.solve(self.jacobian, self.force(u_rad) - self.trim_force)
+
+
+# ----------------------------------------------------------------------------- integer path
+
+
+@numba.njit(cache=True)
+def _round_shift(v, s):
+    """``v * 2**-s`` rounded to nearest, ties away from zero (s >= 0)."""
+    if s == 0:
+        return v
+    half = np.int64(1) << (s - 1)
+    return (v + half) >> s if v >= 0 else -((half - v) >> s)
+
+
+@numba.njit(cache=True)
+def _limit(v, lo, hi):
+    """``v`` limited to [lo, hi]."""
+    if v < lo:
+        return lo
+    return hi if v > hi else v
+
+
+@numba.njit(cache=True)
+def isqrt(n):
+    """floor(sqrt(n)) for an int64 n >= 0 (0 for n <= 0), by Newton's iteration on integers."""
+    if n <= 0:
+        return np.int64(0)
+    bits = 0
+    m = n
+    while m > 0:
+        m >>= 1
+        bits += 1
+    x = np.int64(1) << ((bits + 1) // 2)  # >= sqrt(n): the iteration then decreases to the floor
+    while True:
+        y = (x + n // x) >> 1
+        if y >= x:
+            return x
+        x = y
+
+
+@numba.njit(cache=True)
+def atan2_bam(y, x):
+    """atan2(y, x) as a binary angle in [0, 2^32) by CORDIC vectoring (0 at the origin).
+
+    Inputs are int64 of any common scale with |x|, |y| < 2^61; they are normalized to
+    2^56..2^57 first, so the result is good to a few LSB (2^-32 turn) whatever their size.
+    """
+    if x == 0 and y == 0:
+        return np.int64(0)
+    ax = x if x >= 0 else -x
+    ay = y if y >= 0 else -y
+    m = ax if ax > ay else ay
+    while m < (np.int64(1) << 56):
+        x <<= 1
+        y <<= 1
+        m <<= 1
+    while m >= (np.int64(1) << 57):
+        x >>= 1
+        y >>= 1
+        m >>= 1
+    ang = np.int64(0)
+    if x < 0:  # into the right half-plane, where the iteration converges
+        x, y, ang = -x, -y, np.int64(_HALF)
+    for i in range(_ITER):
+        if y > 0:
+            x, y, ang = x + (y >> i), y - (x >> i), ang + _ATAN_BAM[i]
+        else:
+            x, y, ang = x - (y >> i), y + (x >> i), ang - _ATAN_BAM[i]
+    return ang & _MASK
+
+
+@numba.njit(cache=True)
+def sincos_bam(a):
+    """(cos a, sin a) of a binary angle, both in Q30, by CORDIC rotation."""
+    s = a & _MASK
+    if s >= _HALF:
+        s -= _TURN
+    flip = False
+    if s > _QUARTER:  # fold into [-90, 90] deg, where the iteration converges
+        s -= _HALF
+        flip = True
+    elif s < -_QUARTER:
+        s += _HALF
+        flip = True
+    x, y, z = np.int64(_K_Q56), np.int64(0), s
+    for i in range(_ITER):
+        if z >= 0:
+            x, y, z = x - (y >> i), y + (x >> i), z - _ATAN_BAM[i]
+        else:
+            x, y, z = x + (y >> i), y - (x >> i), z + _ATAN_BAM[i]
+    c = _round_shift(x, _CORDIC_FRAC - UNIT_FRAC)
+    sn = _round_shift(y, _CORDIC_FRAC - UNIT_FRAC)
+    if flip:
+        c, sn = -c, -sn
+    return c, sn
+
+
+@numba.njit(cache=True)
+def allocate_bam(d0, d1, k):
+    """Ring angles (binary angles) for the linear command (d0, d1) in 2^-32 turn; ``k`` the
+    :attr:`FixedAllocation.constants` (the command is first limited to +-``k[16]``)."""
+    dmax = k[_DU_MAX]
+    d0 = _limit(d0, -dmax, dmax)
+    d1 = _limit(d1, -dmax, dmax)
+    ty = k[_F0Y] + _round_shift(k[_J] * d0 + k[_J + 1] * d1, _J_SHIFT)
+    tz = k[_F0Z] + _round_shift(k[_J + 2] * d0 + k[_J + 3] * d1, _J_SHIFT)
+    r2 = _round_shift(ty * ty + tz * tz, FORCE_FRAC)
+    c = _round_shift((r2 - k[_ONE_RHO2]) * k[_INV2RHO], FORCE_FRAC)
+    c = _limit(c, k[_C_LO], k[_C_HI])
+    s = isqrt((np.int64(1) << (2 * FORCE_FRAC)) - c * c)
+    if k[_SIGN] < 0:
+        s = -s
+    delta = atan2_bam(s, c)
+    psi = atan2_bam(-_round_shift(k[_RHO] * s, FORCE_FRAC),
+                    (np.int64(1) << FORCE_FRAC) + _round_shift(k[_RHO] * c, FORCE_FRAC))
+    phi = atan2_bam(ty, -tz)
+    d_f = (psi - phi) & _MASK
+    return d_f, (d_f + delta) & _MASK
+
+
+@numba.njit(cache=True)
+def equivalent_bam(u0, u1, k, lo, hi):
+    """du_eq (2^-32 turn each, saturated to [lo, hi]) of the applied ring angles u0, u1 (binary)."""
+    cf, sf = sincos_bam(u0)
+    ca, sa = sincos_bam(u1)
+    to_force = UNIT_FRAC - FORCE_FRAC
+    ey = -_round_shift(sf, to_force) - _round_shift(k[_RHO] * sa, UNIT_FRAC) - k[_F0Y]
+    ez = -_round_shift(cf, to_force) - _round_shift(k[_RHO] * ca, UNIT_FRAC) - k[_F0Z]
+    du0 = _round_shift(k[_JI] * ey + k[_JI + 1] * ez, _JI_SHIFT)
+    du1 = _round_shift(k[_JI + 2] * ey + k[_JI + 3] * ez, _JI_SHIFT)
+    return _limit(du0, lo, hi), _limit(du1, lo, hi)
+
+
+def _q(x: float, frac: int) -> int:
+    return int(round(x * 2.0 ** frac))
+
+
+@dataclass(frozen=True, eq=False)
+class FixedAllocation:
+    """The allocation's constants as integers (see :func:`allocate_bam` for their use).
+
+    ``constants`` (int64, :data:`N_CONSTANTS`): F_0 (Q28, 2), J in Q28 force per turn (2x2,
+    row-major), J^-1 in Q30 turn per force (2x2), rho (Q28), 1 + rho^2 (Q28), 1 / (2 rho) (Q28),
+    the clamp of cos(Delta) (Q28, low and high), the trim's side (+-1), the command limit
+    (2^-32 turn; 0 here, set by the law from its parameters).
+    """
+
+    source: Allocation
+    constants: np.ndarray
+
+    @classmethod
+    def from_float(cls, a: Allocation) -> FixedAllocation:
+        rho = a.force_ratio
+        J_turn = a.jacobian * (2.0 * math.pi)
+        Ji_turn = np.linalg.inv(a.jacobian) / (2.0 * math.pi)
+        if np.max(np.abs(Ji_turn)) >= 2.0:
+            raise ValueError(f"allocation: J^-1 entries up to {np.max(np.abs(Ji_turn)):.3g} turn per unit force do not "
+                             f"fit Q1.30: the trim relative angle is too close to 0 or 180 deg")
+        f0 = a.trim_force
+        k = [_q(f0[0], FORCE_FRAC), _q(f0[1], FORCE_FRAC)]
+        k += [_q(v, FORCE_FRAC) for v in J_turn.ravel()]
+        k += [_q(v, _JI_FRAC) for v in Ji_turn.ravel()]
+        k += [_q(rho, FORCE_FRAC), _q(1.0 + rho * rho, FORCE_FRAC), _q(1.0 / (2.0 * rho), FORCE_FRAC),
+              _q(math.cos(a.relative_max_rad), FORCE_FRAC), _q(math.cos(a.relative_min_rad), FORCE_FRAC),
+              a.sign, 0]
+        return cls(a, np.array(k, dtype=np.int64))
+
+    def with_limit(self, du_max_turn_raw: int) -> np.ndarray:
+        """The constants with the command limit set (2^-32 turn); checked against int64 overflow.
+
+        Worst products: J times the limited command, and the squared request |T|^2, both with
+        Python integers (exact).
+        """
+        k = self.constants.copy()
+        k[_DU_MAX] = int(du_max_turn_raw)
+        j_row = max(abs(int(k[_J])) + abs(int(k[_J + 1])), abs(int(k[_J + 2])) + abs(int(k[_J + 3])))
+        t_max = max(abs(int(k[_F0Y])), abs(int(k[_F0Z]))) + ((j_row * int(du_max_turn_raw)) >> _J_SHIFT) + 1
+        r2_max = (2 * t_max * t_max) >> FORCE_FRAC
+        cos_product = (r2_max + int(k[_ONE_RHO2])) * int(k[_INV2RHO])
+        if j_row * int(du_max_turn_raw) >= 1 << 63 or 2 * t_max * t_max >= 1 << 63 or cos_product >= 1 << 63:
+            raise ValueError(f"allocation: a command limit of {du_max_turn_raw / 2**32 * 360:.1f} deg overflows "
+                             f"the 64-bit force arithmetic")
+        return k
