@@ -80,17 +80,28 @@ def test_loop_holds_the_equilibrium_with_ideal_sensors(gains_dir):
     assert r["controller_modes"].get("FAILSAFE", 0) == 0
 
 
-def test_loop_reduces_the_bow_wave_drift_until_the_fins_saturate(gains_dir):
-    """The bow wave pushes the drogue ~0.57 m; the fins' reach is ~0.25 m (docs/status.md): the
-    loop must reduce the drift, and what remains must be an authority limit (a fin command at
-    its du_max bound), not a loop that gave up."""
+def test_force_allocation_holds_the_bow_wave_the_clipped_law_cannot(gains_dir, tmp_path):
+    """The bow wave pushes the drogue 0.57 m up and outboard; holding it takes about 100 N, more
+    than the +-45 deg linear law can ask of the rings (it ends pinned at that clip). Read as a
+    force request and allocated exactly, the same gains use the whole force disc: measured 70 %
+    less peak deviation with ideal sensors (77 % noisy), the clipped law about 10 %."""
+    from flight_controller.gains import Gains
+
     cfg = scenario("bow_wave", gains_dir, ideal_sensors=True)
     on, off = simulate(cfg, control=True), simulate(cfg, control=False)
-    assert on["peak_deviation_m"]["radial"] < 0.95 * off["peak_deviation_m"]["radial"]
+    suppression = 1.0 - on["peak_deviation_m"]["radial"] / off["peak_deviation_m"]["radial"]
+    assert suppression > 0.6
+    assert on["peak_deviation_m"]["radial"] < cfg.scenario.capture_radius_m
     s = on["_series"]
-    du = np.abs(np.angle(np.exp(1j * (s["cmd_rad"] - s["cmd_rad"][0]))))
-    last = s["t_s"] > s["t_s"][-1] - 1.0
-    assert np.mean(du[last].max(axis=1) > 0.95 * np.pi / 4) > 0.5  # du_max = 45 deg
+    travel = np.abs(np.angle(np.exp(1j * (s["cmd_rad"] - s["cmd_rad"][0])))).max()
+    assert travel > np.radians(60.0)  # beyond the clip of the linear law
+    # the same gains without the allocation: pinned at the clip, a small fraction of the effect
+    clipped = dataclasses.replace(Gains.load(gains_dir / "gains.toml"), allocation=None)
+    (tmp_path / "gains.toml").write_text(clipped.dumps())
+    lin = simulate(scenario("bow_wave", tmp_path, ideal_sensors=True), control=True)
+    assert 1.0 - lin["peak_deviation_m"]["radial"] / off["peak_deviation_m"]["radial"] < 0.25
+    du = np.abs(np.angle(np.exp(1j * (lin["_series"]["cmd_rad"] - lin["_series"]["cmd_rad"][0]))))
+    assert np.max(du) == pytest.approx(np.pi / 4, abs=1e-6)
 
 
 def test_shipped_gains_file_is_current(tmp_path):
@@ -111,6 +122,8 @@ def test_shipped_gains_file_is_current(tmp_path):
         loop = [g.K @ np.linalg.solve(zk * np.eye(g.A.shape[0]) - g.A, g.B) for zk in z]
         return poles, np.array(loop)
 
+    assert shipped.allocation is not None and fresh.allocation is not None
+    assert shipped.allocation.force_ratio == pytest.approx(fresh.allocation.force_ratio, rel=1e-12)
     (p1, l1), (p2, l2) = invariants(shipped), invariants(fresh)
     np.testing.assert_allclose(p1, p2, atol=1e-6)
     np.testing.assert_allclose(l1, l2, rtol=1e-5, atol=1e-8)

@@ -198,7 +198,8 @@ def test_authority_at_delta_90_trim():
 
 
 @pytest.mark.xfail(strict=True, reason="paper Fig. 10 geometry, i0 = 15 deg: 21.9 N within +-20 deg of the "
-                                       "Delta = 90 trim, short of the 60 N the controller was to have")
+                                       "Delta = 90 trim, short of the 60 N the controller was to have; the law's "
+                                       "force allocation uses the whole 133 N disc instead, 39 N of it upwards")
 def test_authority_meets_60_newton_requirement():
     df, da = vertical_trim(P, math.pi / 2)
     assert control_authority(P, Q_PA, df, da, math.radians(20.0)).min_support_n >= 60.0
