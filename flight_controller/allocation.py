@@ -110,6 +110,11 @@ class Allocation:
         if not lo <= rel <= hi:
             raise ValueError(f"trim relative ring angle {math.degrees(rel):.2f} deg lies outside the "
                              f"allocation's [{math.degrees(lo):.2f}, {math.degrees(hi):.2f}] deg")
+        # the trim's force, Jacobian and its inverse, once (the law uses them every tick)
+        J = np.column_stack([_dv(u[0]), rho * _dv(u[1])])
+        for name, value in (("_f0", _v(u[0]) + rho * _v(u[1])), ("_J", J), ("_Ji", np.linalg.inv(J))):
+            value.setflags(write=False)
+            object.__setattr__(self, name, value)
 
     @property
     def sign(self) -> int:
@@ -119,13 +124,12 @@ class Allocation:
     @property
     def trim_force(self) -> np.ndarray:
         """F_0, (2,) normalized."""
-        return self.force(np.asarray(self.u_trim_rad))
+        return self._f0
 
     @property
     def jacobian(self) -> np.ndarray:
         """J = dF/du at trim, (2, 2), normalized force per rad."""
-        f, a = self.u_trim_rad
-        return np.column_stack([_dv(f), self.force_ratio * _dv(a)])
+        return self._J
 
     def force(self, u_rad) -> np.ndarray:
         """F(u), (2,): the resultant of both pairs in the drogue's (Y, Z) plane, normalized."""
@@ -144,7 +148,7 @@ class Allocation:
 
     def equivalent(self, u_rad) -> np.ndarray:
         """du_eq = J^-1 (F(u) - F_0), (2,) rad: the linear input the applied angles amount to."""
-        return np.linalg.solve(self.jacobian, self.force(u_rad) - self.trim_force)
+        return self._Ji @ (self.force(u_rad) - self._f0)
 
 
 # ----------------------------------------------------------------------------- integer path
@@ -299,7 +303,7 @@ class FixedAllocation:
     def from_float(cls, a: Allocation) -> FixedAllocation:
         rho = a.force_ratio
         J_turn = a.jacobian * (2.0 * math.pi)
-        Ji_turn = np.linalg.inv(a.jacobian) / (2.0 * math.pi)
+        Ji_turn = a._Ji / (2.0 * math.pi)
         if np.max(np.abs(Ji_turn)) >= 2.0:
             raise ValueError(f"allocation: J^-1 entries up to {np.max(np.abs(Ji_turn)):.3g} turn per unit force do not "
                              f"fit Q1.30: the trim relative angle is too close to 0 or 180 deg")

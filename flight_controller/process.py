@@ -37,7 +37,6 @@ from link.transport import ImpairedPublisher, Publisher, Subscriber, by_msg_id, 
 from .runner import ControllerSide
 from .watchdog import Mode
 
-_T = []
 _SENSOR_STREAMS = (Stream.IMU, Stream.ATTITUDE, Stream.DGPS)
 
 
@@ -71,13 +70,14 @@ class ControllerProcess:
         self.pub_cmd = ImpairedPublisher(Publisher(session, keys.fins, block=True),
                                          options.down if realtime else NONE, (options.seed, 21))
         self.pub_hb = Publisher(session, keys.heartbeat(CONTROLLER.name), block=True)
-        self.pub_rec = Publisher(session, keys.telemetry("controller"), block=block)
+        # lockstep: batched by Zenoh, not one socket write per record (see plant.process)
+        self.pub_rec = Publisher(session, keys.telemetry("controller"), block=block, express=realtime)
         self.pub_events = Publisher(session, keys.telemetry("events"), block=True)
         self.pub_link = Publisher(session, keys.telemetry("link/controller"), block=block)
         if realtime:
             self.sub_sensors = Subscriber(session, keys.sensors_all, fifo=100_000)
         else:  # one payload per step: the step's sensor frames, then its marker (see link.keys)
-            self.sub_step = Subscriber(session, keys.lockstep, fifo=100_000)
+            self.sub_step = Subscriber(session, keys.lockstep, channel=100_000)
         self.sub_hb = Subscriber(session, keys.heartbeat("plant"), fifo=1000)
         self.sub_info = Subscriber(session, keys.telemetry("run_info"), ring=1)
         self.keys = keys
@@ -162,9 +162,7 @@ class ControllerProcess:
         c0 = time.perf_counter_ns()
         cmd = self.side.tick(now_ns)
         compute = time.perf_counter_ns() - c0
-        if _T: _T[-1].append(time.monotonic_ns())
         self.pub_cmd.put(self.enc.encode(cmd))
-        if _T: _T[-1].append(time.monotonic_ns())
         self.commands_sent += 1
         if self.opt.mode == "realtime":
             time.sleep(50e-6)  # let the put leave before the bookkeeping below (zenoh needs the GIL)
@@ -258,7 +256,6 @@ class ControllerProcess:
         key_of_msg, step_msg = self._key_of_msg, self._step_msg
         while not self._stop.is_set():
             r = self.sub_step.recv(timeout_s=wait)
-            if r is not None: _T.append([r.receive_ns, time.monotonic_ns()])
             if r is None:
                 self._lost(t_k, "no step marker")
                 return
@@ -267,7 +264,7 @@ class ControllerProcess:
                 msg = frame_msg_id(frame)
                 if msg == step_msg:
                     m = self.dec_step.decode(frame)
-                else:  # a frame of no sensor stream is counted, then rejected as before
+                else:  # a frame of no sensor stream: counted and dropped, like one on an unknown key
                     self._ingest(key_of_msg.get(msg, ""), frame, r.receive_ns)
             if m is None:
                 continue
@@ -275,13 +272,10 @@ class ControllerProcess:
             if self.frames_received < m.frames_sent:  # a step's frames all come with its marker
                 self._lost(t_k, f"{m.frames_sent - self.frames_received} sensor frame(s) missing")
                 return
-            _T[-1].append(time.monotonic_ns())
             if m.final:
                 self.plant_done = True
-                import json; json.dump(_T, open("/tmp/fc_T.json","w"))
                 return
             self._send(t_k, None)
-            _T[-1].append(time.monotonic_ns())
 
     def _realtime(self) -> None:
         import sys

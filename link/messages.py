@@ -409,6 +409,11 @@ class Encoder:
         return frame
 
 
+def msg_id_of(stream: Stream) -> int:
+    """The MAVLink message id ``stream`` travels as (the mapping's one definition)."""
+    return _CODECS[stream].msg_id
+
+
 def quantize(sample: Sample) -> Sample:
     """The sample as the receiver will see it: ``decode(encode(sample))`` without transport.
 

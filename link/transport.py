@@ -22,6 +22,7 @@ import collections
 import contextlib
 import ipaddress
 import json
+import os
 import queue
 import socket
 import threading
@@ -273,19 +274,25 @@ class Subscriber:
     * ``ring=n`` -- keep only the newest ``n`` samples (older ones are overwritten, counted in
       :attr:`overwritten`), like ``zenoh.handlers.RingChannel``: for "latest value" streams;
     * ``fifo=n`` -- keep up to ``n`` samples in arrival order; when full, new samples are dropped
-      (counted in :attr:`overflowed`) rather than stalling Zenoh's thread.
+      (counted in :attr:`overflowed`) rather than stalling Zenoh's thread;
+    * ``channel=n`` -- Zenoh's own FIFO of ``n`` samples (``zenoh.handlers.FifoChannel``), read
+      by a blocking receive in Rust that lets go of the GIL: no Python callback thread, so a
+      sample reaches a waiting reader ~50 us sooner than through ``fifo`` (measured here). For
+      request/response loops that wait on one key. ``receive_ns`` is then when :meth:`recv`
+      returned the sample, not when it arrived; when the FIFO is full, Zenoh's thread waits.
+      Concrete keys only (see :class:`_Alarm`).
 
-    The buffering lives on the Python side so that each sample is stamped on arrival.
-    Read with :meth:`recv` / :meth:`try_recv` / :meth:`drain`.
+    Except with ``channel``, the buffering lives on the Python side so that each sample is
+    stamped on arrival. Read with :meth:`recv` / :meth:`try_recv` / :meth:`drain`.
     """
 
     def __init__(self, session: zenoh.Session, key_expr: str,
                  callback: Callable[[Received], object] | None = None, *,
-                 ring: int | None = None, fifo: int | None = None):
-        chosen = [x is not None for x in (callback, ring, fifo)]
+                 ring: int | None = None, fifo: int | None = None, channel: int | None = None):
+        chosen = [x is not None for x in (callback, ring, fifo, channel)]
         if sum(chosen) != 1:
-            raise ValueError("Subscriber needs exactly one of callback, ring=n, fifo=n")
-        for name, n in (("ring", ring), ("fifo", fifo)):
+            raise ValueError("Subscriber needs exactly one of callback, ring=n, fifo=n, channel=n")
+        for name, n in (("ring", ring), ("fifo", fifo), ("channel", channel)):
             if n is not None and (isinstance(n, bool) or not isinstance(n, int) or n < 1):
                 raise ValueError(f"Subscriber {name} capacity must be a positive integer, got {n!r}")
         self.key_expr = key_expr
@@ -296,8 +303,14 @@ class Subscriber:
         self._cond = threading.Condition()
         self._ring = collections.deque(maxlen=ring) if ring is not None else None
         self._fifo: queue.Queue | None = queue.Queue(fifo) if fifo is not None else None
+        self._alarm: _Alarm | None = None
         try:
-            self._sub = session.declare_subscriber(key_expr, self._on_sample)
+            if channel is not None:
+                validate_key(key_expr, "channel subscription key (its timeout puts on it)")
+                self._sub = session.declare_subscriber(key_expr, zenoh.handlers.FifoChannel(channel))
+                self._alarm = _Alarm(session, key_expr)
+            else:
+                self._sub = session.declare_subscriber(key_expr, self._on_sample)
         except zenoh.ZError as e:
             raise TransportError(f"cannot subscribe to {key_expr!r}: {e}") from None
 
@@ -318,10 +331,32 @@ class Subscriber:
             except queue.Full:
                 self.overflowed += 1
 
+    def _from_channel(self, timeout_s: float | None) -> Received | None:
+        alarm = self._alarm
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        while True:
+            sample = self._sub.try_recv()
+            if sample is None:
+                if deadline is not None and time.monotonic() >= deadline:
+                    return None
+                alarm.deadline = deadline
+                try:
+                    sample = self._sub.recv()
+                finally:
+                    alarm.deadline = None
+            if alarm.is_wake(sample):  # the alarm: look at the clock again
+                continue
+            self.received += 1
+            return Received(str(sample.key_expr), sample.payload.to_bytes(), time.monotonic_ns())
+
     def recv(self, timeout_s: float | None = None) -> Received | None:
-        """Oldest buffered sample, waiting up to ``timeout_s`` (None: forever); None on timeout."""
+        """Oldest buffered sample, waiting up to ``timeout_s`` (None: forever); None on timeout.
+
+        With ``channel=n`` the timeout is kept to within :data:`_Alarm.POLL_S`."""
         if self._callback is not None:
-            raise RuntimeError("this Subscriber delivers to its callback; recv needs ring= or fifo=")
+            raise RuntimeError("this Subscriber delivers to its callback; recv needs ring=, fifo= or channel=")
+        if self._alarm is not None:
+            return self._from_channel(timeout_s)
         if self._fifo is not None:
             try:
                 return self._fifo.get(timeout=timeout_s)
@@ -334,6 +369,8 @@ class Subscriber:
 
     def try_recv(self) -> Received | None:
         """Oldest buffered sample or None, without waiting."""
+        if self._alarm is not None:
+            return self._from_channel(0.0)
         if self._fifo is not None:
             try:
                 return self._fifo.get_nowait()
@@ -349,6 +386,8 @@ class Subscriber:
         return out
 
     def close(self) -> None:
+        if self._alarm is not None:
+            self._alarm.stop()
         self._sub.undeclare()
 
     def __enter__(self) -> Self:
@@ -356,6 +395,45 @@ class Subscriber:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+class _Alarm:
+    """The timeout of a blocking channel receive, which Zenoh's ``recv()`` does not have.
+
+    A daemon thread looks every :data:`POLL_S` whether the reader is past its deadline and, if so,
+    puts an empty sample on the reader's key that only its own session sees
+    (``Locality.SESSION_LOCAL``), tagged with a random token in the attachment; the reader takes
+    it as "look at the clock", so a sample that merely looks like it can never cause a timeout.
+    """
+
+    POLL_S = 0.02
+
+    def __init__(self, session: zenoh.Session, key_expr: str):
+        self.deadline: float | None = None  # set by the reader while it blocks
+        self._token = os.urandom(16)
+        self._session = session
+        self._key = key_expr
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=f"alarm:{key_expr}", daemon=True)
+        self._thread.start()
+
+    def is_wake(self, sample: zenoh.Sample) -> bool:
+        a = sample.attachment
+        return a is not None and a.to_bytes() == self._token
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.POLL_S):
+            d = self.deadline
+            if d is not None and time.monotonic() >= d:
+                try:
+                    self._session.put(self._key, b"", attachment=self._token,
+                                      allowed_destination=zenoh.Locality.SESSION_LOCAL)
+                except zenoh.ZError:  # the session is closing
+                    return
+                self._stop.wait(self.POLL_S)  # one alarm per poll at most
+
+    def stop(self) -> None:
+        self._stop.set()
 
 
 # several frames in one payload --------------------------------------------------------------------
@@ -400,11 +478,9 @@ def frame_msg_id(frame: bytes) -> int | None:
 def by_msg_id(targets: dict) -> dict:
     """``{Stream: target}`` re-keyed by the message id each stream travels as, so that a consumer
     of :func:`split_frames` finds the decoder (or key) of a frame from :func:`frame_msg_id`."""
-    # link.messages is the one definition of which message a stream carries (read from its table:
-    # it has no public accessor for the id)
-    from link.messages import _CODECS
+    from link.messages import msg_id_of
 
-    return {_CODECS[s].msg_id: t for s, t in targets.items()}
+    return {msg_id_of(s): t for s, t in targets.items()}
 
 
 # impairment in wall time ------------------------------------------------------------------------

@@ -4,7 +4,8 @@ It owns the Zenoh listen endpoint of the run. Each mode is one loop around the s
 (:class:`drogue_hil.plant_side.PlantSide`, built by the command and handed in):
 
 * ``lockstep``: advance to the next controller instant, publish the sensor frames the link
-  delivers by then and a step marker (TIMESYNC), then wait for the controller's command for that
+  delivers by then and a step marker (TIMESYNC) in one payload (``Keys.lockstep``: one Zenoh put
+  per step, the costly part of publishing), then wait for the controller's command for that
   instant. Impairments are applied inside the plant side in sim time, so the run is deterministic.
 * ``realtime``: a 1 kHz loop paced on the monotonic clock; commands are applied as they arrive,
   sensor frames go out through wall-time impaired publishers.
@@ -37,7 +38,6 @@ from link.samples import PLANT, FinCommand, Heartbeat, State, StepMarker
 from link.signing import SigningKey
 from link.transport import ImpairedPublisher, Publisher, Subscriber, join_frames
 
-_T = []
 _SENSOR_STREAMS = (Stream.IMU, Stream.ATTITUDE, Stream.DGPS)
 _HEARTBEAT_NS = 1_000_000_000
 _LINK_STATS_NS = 1_000_000_000
@@ -144,13 +144,18 @@ class PlantProcess:
         else:  # a whole step (its sensor frames and marker) in one put: see link.keys
             self.pub_step = Publisher(session, keys.lockstep, block=True)
         self.sent = dict.fromkeys(_SENSOR_STREAMS, 0)  # sensor frames handed to the link, per stream
-        self.pub_truth = Publisher(session, keys.truth, block=block)
+        # lockstep telemetry is not express: Zenoh batches it (sent within its 1 ms batching limit)
+        # instead of one socket write per record on the shared cores (~10 % of the step rate here)
+        self.pub_truth = Publisher(session, keys.truth, block=block, express=realtime)
         self.pub_hb = Publisher(session, keys.heartbeat(PLANT.name), block=True)
-        self.pub_rec = Publisher(session, keys.telemetry("plant"), block=block)
+        self.pub_rec = Publisher(session, keys.telemetry("plant"), block=block, express=realtime)
         self.pub_events = Publisher(session, keys.telemetry("events"), block=True)
         self.pub_info = Publisher(session, keys.telemetry("run_info"), block=True)
         self.pub_link = Publisher(session, keys.telemetry("link/plant"), block=block)
-        self.sub_cmd = Subscriber(session, keys.fins, fifo=10_000)
+        # lockstep waits on the command: Zenoh's own channel wakes the wait soonest (realtime needs
+        # the arrival stamp of the Python-side FIFO)
+        self.sub_cmd = (Subscriber(session, keys.fins, fifo=10_000) if realtime
+                        else Subscriber(session, keys.fins, channel=10_000))
         self.sub_hb = Subscriber(session, keys.heartbeat("controller"), ring=4)
         self.dec_cmd = Decoder(Stream.FINS, key=signing_key)
         # liveness, not data: a repeated stamp (the POWEROFF beat right after the last periodic one)
@@ -302,19 +307,11 @@ class PlantProcess:
             self._lockstep_loop()
 
     def _lockstep_loop(self) -> None:
-        try:
-            self._lockstep_loop1()
-        finally:
-            import json; json.dump(_T, open("/tmp/plant_T.json","w"))
-
-    def _lockstep_loop1(self) -> None:
         side, wait_s = self.side, self.opt.peer_timeout_s
         for t_k in range(side.tick_ns, side.end_ns + 1, side.tick_ns):
             samples = side.advance_to(t_k)
             final = t_k == side.end_ns or self.stop.event.is_set()
-            _T.append([time.monotonic_ns()])
             self.publish_step(samples, t_k, final)
-            _T[-1].append(time.monotonic_ns())
             # telemetry while the controller computes: the two overlap instead of queueing
             self.publish_outputs()
             self._periodic(t_k)
@@ -322,16 +319,13 @@ class PlantProcess:
                 if self.stop.event.is_set():
                     self.event(t_k, "warning", f"plant: stopped early by {self.stop.reason}")
                 break
-            _T[-1].append(time.monotonic_ns())
             if self.controller_alive:
                 self._await_command(t_k, wait_s)
-            _T[-1].append(time.monotonic_ns())
 
     def _await_command(self, t_k: int, wait_s: float) -> None:
         deadline = time.monotonic() + wait_s
         while True:
             r = self.sub_cmd.recv(timeout_s=max(deadline - time.monotonic(), 0.0))
-            if r is not None: _T[-1] += [r.receive_ns, time.monotonic_ns()]
             if r is None:
                 self.controller_alive = False
                 self.controller_lost_at_ns = t_k

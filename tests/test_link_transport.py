@@ -326,7 +326,9 @@ def test_router_main_rejects_bad_endpoint(capsys):
 def impaired_pair(pair, key, profile, seed=1):
     a, b = pair
     sub = tr.Subscriber(b, key, fifo=10000)
-    pub = tr.Publisher(a, key)
+    # blocking: these tests count what arrives, and a dropping publisher on a loaded machine
+    # would lose bursts in Zenoh's queue on top of the injected loss
+    pub = tr.Publisher(a, key, block=True)
     assert tr.wait_for_peer(pub, 5.0)
     return tr.ImpairedPublisher(pub, profile, seed), sub
 
@@ -410,3 +412,41 @@ def test_stop_discards_in_flight(pair):
     ip.stop()
     assert time.monotonic() - t0 < 0.5
     assert sub.recv(0.7) is None
+
+
+# one payload per lockstep step ---------------------------------------------------------------------
+def test_split_frames_inverts_join_frames_and_passes_garbage_on_whole():
+    enc = Encoder(PLANT)
+    frames = [enc.encode(imu(i)) for i in range(5)]
+    assert tr.split_frames(tr.join_frames(frames)) == frames
+    assert [tr.frame_msg_id(f) for f in frames] == [105] * 5  # HIGHRES_IMU
+    assert tr.split_frames(b"") == []
+    # a truncated last frame and a foreign tail come back whole, for the decoder to reject
+    cut = tr.join_frames(frames[:2]) + frames[2][:-3]
+    assert tr.split_frames(cut) == frames[:2] + [frames[2][:-3]]
+    junk = tr.join_frames(frames[:1]) + b"\x00garbage" + frames[1]
+    assert tr.split_frames(junk) == [frames[0], b"\x00garbage" + frames[1]]
+    dec = Decoder(Stream.IMU)
+    assert [dec.decode(f) for f in tr.split_frames(junk)][1] is None
+    assert tr.frame_msg_id(b"\x01\x02") is None
+    assert tr.by_msg_id({Stream.IMU: "imu", Stream.DGPS: "dgps"}) == {105: "imu", 127: "dgps"}
+
+
+def test_channel_subscriber_delivers_in_order_and_times_out(pair):
+    a, b = pair
+    sub = tr.Subscriber(b, KEYS.lockstep, channel=16)
+    pub = tr.Publisher(a, KEYS.lockstep)
+    assert tr.wait_for_peer(pub, 5.0)
+    for i in range(3):
+        pub.put(bytes([i]))
+    got = [sub.recv(timeout_s=5.0) for _ in range(3)]
+    assert [r.payload for r in got] == [b"\x00", b"\x01", b"\x02"]
+    assert sub.try_recv() is None
+    t0 = time.monotonic()
+    assert sub.recv(timeout_s=0.1) is None  # the alarm wakes the blocking receive
+    waited = time.monotonic() - t0
+    assert 0.1 <= waited < 0.1 + 3 * tr._Alarm.POLL_S + 0.1
+    assert sub.received == 3  # the alarm's wake-up samples are not counted as data
+    pub.put(b"late")
+    assert sub.recv(timeout_s=5.0).payload == b"late"
+    sub.close()
