@@ -59,6 +59,10 @@ class ControllerLinkOptions:
     realtime_priority: int = 49
 
 
+#: how long before each realtime tick the sensor frames that have arrived are decoded
+_EARLY_INGEST_NS = 500_000
+
+
 class ControllerProcess:
     def __init__(self, side: ControllerSide, session, keys: Keys, signing_key: SigningKey,
                  options: ControllerLinkOptions):
@@ -163,11 +167,11 @@ class ControllerProcess:
         cmd = self.side.tick(now_ns)
         compute = time.perf_counter_ns() - c0
         self.pub_cmd.put(self.enc.encode(cmd))
+        wall = time.monotonic_ns()  # the command has left: its data age counts to here
         self.commands_sent += 1
         if self.opt.mode == "realtime":
             time.sleep(50e-6)  # let the put leave before the bookkeeping below (zenoh needs the GIL)
         self.compute_ns.append(compute)
-        wall = time.monotonic_ns()
         period = None if self._last_tick_wall is None else wall - self._last_tick_wall
         self._last_tick_wall = wall
         if self.opt.mode == "realtime" and data_ns is not None and self._epoch is not None:
@@ -308,13 +312,21 @@ class ControllerProcess:
         peer_ns = int(self.opt.peer_timeout_s * 1e9)
         self._last_plant_ns = time.monotonic_ns()
         last_data_ns = time.monotonic_ns()
-        while not self._stop.is_set():
-            now = pacer.wait()
-            lateness = pacer.stats.lateness_ns[-1]
+        ingested = [False]
+
+        def ingest_arrived():
+            # decode what has arrived ahead of the tick: the tick then only decodes late frames
             batch = self.sub_sensors.drain()
             for r in batch:
                 self._ingest(r.key, r.payload, r.receive_ns)
-            if batch:
+            ingested[0] = ingested[0] or bool(batch)
+
+        while not self._stop.is_set():
+            ingested[0] = False
+            now = pacer.wait(early=ingest_arrived, early_ns=_EARLY_INGEST_NS)
+            lateness = pacer.stats.lateness_ns[-1]
+            ingest_arrived()
+            if ingested[0]:
                 last_data_ns = time.monotonic_ns()
             self._plant_heartbeats()
             if self.plant_done:

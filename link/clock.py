@@ -19,6 +19,7 @@ import os
 import time
 from array import array
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -133,16 +134,26 @@ class Pacer:
         """Bench time now, ns (may be negative before the epoch)."""
         return time.monotonic_ns() - self.epoch_ns
 
-    def wait(self) -> int:
+    def wait(self, early: Callable[[], object] | None = None, early_ns: int = 0) -> int:
         """Sleep and spin until the next deadline; return the bench time to catch up to, ns.
 
         Normally that is the deadline just reached. After a stall longer than a period it is the
         newest grid instant already past: the caller catches up in one go (a plant integrates the
         missed steps at once) instead of bursting through the missed iterations.
+
+        ``early``, if given, is called ``early_ns`` before the deadline (at once if that is
+        already past, never after the deadline): work that can be done ahead of the tick, such as
+        decoding the samples that have arrived, so that the tick itself starts with less to do.
         """
         self._k += 1
         deadline = self.epoch_ns + self.phase_ns + self._k * self.period_ns
         now = time.monotonic_ns()
+        if early is not None and now < deadline:
+            ahead = deadline - early_ns - now
+            if ahead > 0:
+                time.sleep(ahead * 1e-9)
+            early()
+            now = time.monotonic_ns()
         if now < deadline:
             sleep_ns = deadline - self.spin_ns - now
             if sleep_ns > 0:
