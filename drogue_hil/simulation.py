@@ -121,10 +121,10 @@ def simulate(cfg: Config, *, control: bool = True, seed: int | None = None, dura
     in sim time. The returned dict has the JSON summary keys and a private ``_series`` entry.
     """
     from flight_controller.runner import ControllerSide
+    from link.clock import gc_quiet
     from link.impairments import NONE
     from link.messages import quantize
 
-    from .gcpause import gc_paused
     from .plant_side import PlantSide
 
     t_wall0 = time.perf_counter()
@@ -135,7 +135,7 @@ def simulate(cfg: Config, *, control: bool = True, seed: int | None = None, dura
     cs.warm_up()  # load the compiled law now, not inside the first timed tick
     controller_s = 0.0
     advance_to, offer, tick, push_command, clock = ps.advance_to, cs.offer, cs.tick, ps.push_command, time.perf_counter
-    with gc_paused():
+    with gc_quiet(freeze=True):
         t_sim0 = clock()
         for t_k in range(ps.tick_ns, ps.end_ns + 1, ps.tick_ns):
             for sample in advance_to(t_k):

@@ -16,7 +16,6 @@ marker) or goes silent for ``peer_timeout_s``; it never outlives its plant.
 
 from __future__ import annotations
 
-import gc
 import os
 import signal
 import threading
@@ -26,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from link import records
-from link.clock import Pacer, percentiles_ms, realtime_scheduling
+from link.clock import Pacer, freeze_setup, gc_quiet, percentiles_ms, realtime_scheduling
 from link.impairments import NONE, LinkProfile
 from link.keys import Keys
 from link.messages import Decoder, Encoder, Stream
@@ -228,8 +227,7 @@ class ControllerProcess:
         t0 = time.perf_counter()
         self._last_plant_ns = None
         self.side.warm_up()
-        gc.collect()  # the first full collection takes ~100 ms: before the plant's clock starts
-        gc.freeze()
+        freeze_setup()  # before the plant's clock starts
         self.meet()
         if self.opt.mode == "lockstep":
             self._lockstep()
@@ -247,12 +245,8 @@ class ControllerProcess:
         import sys
 
         sys.setswitchinterval(1e-4)  # Zenoh's callback threads get the GIL without waiting 5 ms
-        gc.disable()  # the collector's passes would cost a quarter of the step (see _realtime)
-        try:
+        with gc_quiet():
             self._lockstep_loop()
-        finally:
-            gc.enable()
-            gc.unfreeze()
 
     def _lockstep_loop(self) -> None:
         wait = self.opt.peer_timeout_s
@@ -285,12 +279,8 @@ class ControllerProcess:
         import sys
 
         sys.setswitchinterval(1e-4)  # see plant.process: let Zenoh's threads have the GIL promptly
-        gc.disable()  # see plant.process.quiet_gc (not imported: the controller stands alone)
-        try:
+        with gc_quiet():
             self._realtime_loop()
-        finally:
-            gc.enable()
-            gc.unfreeze()
 
     def _realtime_loop(self) -> None:
         self.sched = realtime_scheduling(self.opt.realtime_priority)

@@ -8,6 +8,8 @@ wake-up against its deadline, the period between consecutive wake-ups, and deadl
 ``SCHED_FIFO`` removes the VM's occasional multi-millisecond stalls (physics notes); it is asked
 for, and when refused the loop runs anyway and says so in its report.
 
+Garbage collection: :func:`freeze_setup` before a loop, :func:`gc_quiet` around it.
+
 Bench time: every process of a run counts nanoseconds from one epoch on ``CLOCK_MONOTONIC`` (the
 launcher passes it down; it is system-wide on one host), so stamps taken in one process mean the
 same instant in another.
@@ -15,6 +17,8 @@ same instant in another.
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import os
 import time
 from array import array
@@ -94,6 +98,42 @@ class LoopStats:
                 "startup_misses": self.startup_misses, "warmup_ms": self.warmup_ns / 1e6,
                 "worst_miss_ms": self.worst_miss_ns / 1e6,
                 "misses_at": [{"t_s": t / 1e9, "late_ms": late / 1e6} for t, late in self.miss_at_ns]}
+
+
+def freeze_setup() -> None:
+    """Collect once and freeze everything built during set-up out of the collector's view.
+
+    Call it before the loop's clock matters (before the peers meet): the first full collection of
+    a process holding meshes and compiled kernels takes ~100 ms.
+    """
+    gc.collect()
+    gc.freeze()
+
+
+@contextlib.contextmanager
+def gc_quiet(freeze: bool = False):
+    """No cyclic garbage collection in the body: a loop.
+
+    A loop allocates thousands of short-lived objects per simulated second and makes no reference
+    cycles worth collecting, yet every allocation counts towards the next collection, and older
+    generations walk everything set-up left behind: measured, a quarter to a third of a
+    simulation step went into collections, and a full one stalls a realtime loop for
+    milliseconds. Results do not depend on it (collection only frees unreachable objects).
+    ``freeze``: :func:`freeze_setup` first, and unfreeze on the way out if nothing was frozen
+    before. Re-entrant and exception-safe: the collector is re-enabled only if it was on.
+    """
+    was_enabled = gc.isenabled()
+    was_frozen = gc.get_freeze_count() > 0
+    if freeze:
+        freeze_setup()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
+        if freeze and not was_frozen:
+            gc.unfreeze()
 
 
 class Pacer:

@@ -19,8 +19,6 @@ wrong-key, replayed and malformed frames are counted and dropped.
 
 from __future__ import annotations
 
-import contextlib
-import gc
 import os
 import signal
 import threading
@@ -30,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from link import records
-from link.clock import Pacer, percentiles_ms, realtime_scheduling
+from link.clock import Pacer, freeze_setup, gc_quiet, percentiles_ms, realtime_scheduling
 from link.impairments import NONE, LinkProfile
 from link.keys import Keys
 from link.messages import Decoder, Encoder, Stream, stream_of
@@ -80,26 +78,6 @@ def log_line(text: str) -> None:
 
     sys.stderr.write(f"plant: {text}\n")
     sys.stderr.flush()
-
-
-def prepare_gc() -> None:
-    """Collect and freeze everything built during set-up, before any loop runs."""
-    gc.collect()
-    gc.freeze()
-
-
-@contextlib.contextmanager
-def quiet_gc():
-    """No cyclic garbage collection inside a realtime loop: a full collection stalls it for
-    milliseconds, and the loop makes no reference cycles worth collecting. Setup objects are
-    frozen out of the collector's view (call :func:`prepare_gc` before the peers meet: the first
-    full collection of a big process takes ~100 ms); collection resumes afterwards."""
-    gc.disable()
-    try:
-        yield
-    finally:
-        gc.enable()
-        gc.unfreeze()
 
 
 class _Stop:
@@ -281,7 +259,7 @@ class PlantProcess:
     # loops ---------------------------------------------------------------------------------------
     def run(self) -> dict:
         t0 = time.perf_counter()
-        prepare_gc()
+        freeze_setup()
         self.meet()
         log_line(f"met the controller{' and the recorder' if self.opt.wait_for_recorder else ''}: "
                  f"running {self.side.end_ns * 1e-9:g} s ({self.opt.mode})")
@@ -303,7 +281,7 @@ class PlantProcess:
 
         sys.setswitchinterval(SWITCH_INTERVAL_S)
         # the collector's passes cost about a quarter of a lockstep step (as in simulate)
-        with quiet_gc():
+        with gc_quiet():
             self._lockstep_loop()
 
     def _lockstep_loop(self) -> None:
@@ -343,7 +321,7 @@ class PlantProcess:
 
         side = self.side
         sys.setswitchinterval(SWITCH_INTERVAL_S)
-        with quiet_gc():
+        with gc_quiet():
             self._realtime_loop(side)
 
     def _realtime_loop(self, side) -> None:
