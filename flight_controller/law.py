@@ -177,6 +177,9 @@ class FloatLaw:
         a = self.gains.allocation
         self._du = angle_diff(self._u, self.gains.u_trim_rad) if a is None else np.clip(a.equivalent(self._u), -math.pi, math.pi)
 
+    def warm(self) -> None:
+        """Nothing to do: the float law is the reference, not the flight code (see :meth:`FixedLaw.warm`)."""
+
     def _deviation(self, g: GroupSpec, y) -> np.ndarray | None:
         try:
             y = np.asarray(y, dtype=np.float64)
@@ -707,6 +710,28 @@ class FixedLaw:
         rc = core._step_packed(now)
         return Command(now, rc.u_bam * self._rad_per_bam, rc.u_bam, rc.mode, rc.x_raw * self._x_lsb,
                        rc.used, rc.stale, rc.rejected)
+
+    def warm(self) -> None:
+        """Run the compiled ingest and tick once on scratch copies of the state; changes nothing.
+
+        After a controller period asleep, the caches no longer hold the law's code and gains:
+        measured here, a tick right after an 8 ms sleep takes ~210 us instead of ~20 us. A
+        realtime loop calls this a little before its deadline, off the critical path, so that the
+        real tick finds them warm.
+        """
+        core = self.core
+        if not core._compiled:
+            return
+        wd = core._watchdog
+        now = wd.now_ns if wd.now_ns is not None else 0
+        ok = np.ones_like(core._ok)
+        y_raw = core._y_raw.copy()
+        sensor_driver.quantize_groups(self._y, core._rows, ok, self._scale, self._raw_lo, self._raw_hi, y_raw)
+        _core_step(now, np.ones_like(core._present), ok, core._stamps.copy(), y_raw, core._y_trim_all,
+                   core._y_dev_max_all, wd.newest_valid_ns.copy(), wd.last_used_ns.copy(), wd.timeouts,
+                   wd.failsafe_index, wd.failsafe_timeout_ns, core._x.copy(), core._du.copy(), core._u.copy(),
+                   core._A.raw, core._B.raw, core._C_all, core._L_all, core._K.raw, core._rows, core._group_cfg,
+                   core._cfg, core._u_trim, core._allocation)
 
     def _step_reference(self, now_ns: int, measurements: Measurements) -> Command:
         """:meth:`step` on numpy: :meth:`_ingest` and :meth:`FixedCore._step_reference`."""

@@ -58,7 +58,8 @@ class ControllerLinkOptions:
     realtime_priority: int = 49
 
 
-#: how long before each realtime tick the sensor frames that have arrived are decoded
+#: how long before each realtime tick the sensor frames that have arrived are decoded (and the
+#: law's caches warmed)
 _EARLY_INGEST_NS = 500_000
 
 
@@ -311,9 +312,13 @@ class ControllerProcess:
                 self._ingest(r.key, r.payload, r.receive_ns)
             ingested[0] = ingested[0] or bool(batch)
 
+        def ahead_of_the_tick():
+            ingest_arrived()
+            self.side.warm()  # after a period asleep the law runs cold: several times slower
+
         while not self._stop.is_set():
             ingested[0] = False
-            now = pacer.wait(early=ingest_arrived, early_ns=_EARLY_INGEST_NS)
+            now = pacer.wait(early=ahead_of_the_tick, early_ns=_EARLY_INGEST_NS)
             lateness = pacer.stats.lateness_ns[-1]
             ingest_arrived()
             if ingested[0]:

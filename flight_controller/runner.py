@@ -70,6 +70,12 @@ class ControllerSide:
             self.law.step(0, {})
             self.law.reset()
 
+    def warm(self) -> None:
+        """Bring the law's code and gains back into the caches ahead of a tick (changes nothing;
+        :meth:`flight_controller.law.FixedLaw.warm`)."""
+        if self.law is not None:
+            self.law.warm()
+
     def offer(self, samples: Sample | Iterable[Sample]) -> None:
         """Take sensor samples (other sample types are ignored)."""
         if isinstance(samples, (list, tuple)):

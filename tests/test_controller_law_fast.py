@@ -251,3 +251,29 @@ def test_watchdog_refuses_tick_times_and_timeouts_it_cannot_represent():
             wd.begin_tick(bad)
     with pytest.raises(ValueError, match="exceeds"):
         Watchdog(("a",), [2**61], 0, 10)
+
+
+def test_warming_the_law_changes_nothing():
+    """FixedLaw.warm runs the compiled tick on scratch copies (a realtime loop calls it ahead of
+    each deadline): a run with it between every tick is bit-identical to one without, and the
+    law's arrays are untouched by it."""
+    plain, warmed = FixedLaw(FIXED), FixedLaw(FIXED)
+    rng = np.random.default_rng(11)
+    for k in range(1, 120):
+        now = k * 10_000_000
+        meas = {g.name: (now - int(rng.integers(0, 2)) * 5_000_000,
+                         g.y_trim + rng.normal(0.0, 0.05, g.y_trim.shape) * g.y_dev_max)
+                for g in GAINS.groups if k % 5 == 0 or g.name != "dgps"}
+        if k == 60:
+            meas = {}  # a gap: stale groups, then recovery
+        core = warmed.core
+        before = [a.copy() for a in (core._x, core._du, core._u, core._y_raw, core._stamps,
+                                     core._watchdog.newest_valid_ns, core._watchdog.last_used_ns)]
+        warmed.warm()
+        after = (core._x, core._du, core._u, core._y_raw, core._stamps,
+                 core._watchdog.newest_valid_ns, core._watchdog.last_used_ns)
+        assert all(np.array_equal(b, a) for b, a in zip(before, after))
+        a, b = plain.step(now, meas), warmed.step(now, meas)
+        assert np.array_equal(a.u_bam, b.u_bam) and _same_bits(a.x_hat, b.x_hat)
+        assert (a.mode, a.used, a.stale, a.rejected) == (b.mode, b.used, b.stale, b.rejected)
+    assert a.mode is Mode.NORMAL  # the sequence ends flying on fresh data
