@@ -115,11 +115,12 @@ class Allocation:
         for name, value in (("_f0", _v(u[0]) + rho * _v(u[1])), ("_J", J), ("_Ji", np.linalg.inv(J))):
             value.setflags(write=False)
             object.__setattr__(self, name, value)
+        object.__setattr__(self, "_sign", 1 if _wrap_pi(u[1] - u[0]) >= 0 else -1)
 
     @property
     def sign(self) -> int:
         """Side of the relative angle the trim is on (+1: aft ring ahead of the forward one)."""
-        return 1 if _wrap_pi(self.u_trim_rad[1] - self.u_trim_rad[0]) >= 0 else -1
+        return self._sign
 
     @property
     def trim_force(self) -> np.ndarray:

@@ -397,23 +397,21 @@ def from_document(document: Mapping[str, Any], source: str = "<memory>") -> Gain
             rate_hz=g["rate_hz"], timeout_s=g["timeout_s"], y_trim=y_trim[name],
             y_dev_max=g["y_dev_max"], C=c_tab[name], L=l_tab[name],
         ))
-    allocation = None
-    if "allocation" in document:
-        al = _table(document, "allocation", _ALLOCATION_KEYS, source)
-        values = {k: _number(al[k], f"allocation.{k}", source) for k in _ALLOCATION_KEYS}
-        try:
-            allocation = Allocation(u_trim_rad=tuple(_array(trim["u_trim_rad"], (len(trim["u_trim_rad"]),),
-                                                            "trim.u_trim_rad", source)), **values)
-        except ValueError as exc:
-            raise _error(source, "allocation", str(exc)) from None
     gains = Gains(
-        allocation=allocation,
         dt_s=meta["dt_s"], state_names=meta["state_names"], state_units=meta["state_units"],
         input_names=meta["input_names"], x_trim=trim["x_trim"], x_dev_max=meta["x_dev_max"],
         u_trim_rad=trim["u_trim_rad"], A=flt["A"], B=flt["B"], K=flt["K"], groups=tuple(groups),
         failsafe_group=meta["failsafe_group"], lqr_Q=meta["lqr_Q"], lqr_R=meta["lqr_R"],
         created_by=meta["created_by"], source=source,
     )
+    if "allocation" in document:  # on the validated trim
+        al = _table(document, "allocation", _ALLOCATION_KEYS, source)
+        values = {k: _number(al[k], f"allocation.{k}", source) for k in _ALLOCATION_KEYS}
+        try:
+            allocation = Allocation(u_trim_rad=tuple(gains.u_trim_rad), **values)
+        except ValueError as exc:
+            raise _error(source, "allocation", str(exc)) from None
+        gains = replace(gains, allocation=allocation)
     if "fixed" in document:
         _compare(document["fixed"], _fixed_document(quantize(gains)), "fixed", source)
     return gains

@@ -174,8 +174,15 @@ class FloatLaw:
         """Overwrite the estimate and the last command (the watchdog state is kept)."""
         self._x = np.array(x_hat, dtype=np.float64).reshape(self.gains.n_states)
         self._u = wrap_angle(np.array(u_rad, dtype=np.float64).reshape(self.gains.n_inputs))
+        self._du = self._equivalent(self._u)
+
+    def _equivalent(self, u_rad: np.ndarray) -> np.ndarray:
+        """The input deviation the prediction uses for the applied angles (rad; a half turn at most,
+        as the fixed law's binary-angle deviation)."""
         a = self.gains.allocation
-        self._du = angle_diff(self._u, self.gains.u_trim_rad) if a is None else np.clip(a.equivalent(self._u), -math.pi, math.pi)
+        if a is None:
+            return angle_diff(u_rad, self.gains.u_trim_rad)
+        return np.clip(a.equivalent(u_rad), -math.pi, math.pi)
 
     def warm(self) -> None:
         """Nothing to do: the float law is the reference, not the flight code (see :meth:`FixedLaw.warm`)."""
@@ -228,8 +235,7 @@ class FloatLaw:
             du_target = np.clip(-(g_all.K @ x), -self.params.du_max_rad, self.params.du_max_rad)
             target = wrap_angle(g_all.u_trim_rad + du_target)
         self._u = rate_limit_angle(self._u, target, self._step_rad)
-        self._du = (angle_diff(self._u, g_all.u_trim_rad) if allocation is None
-                    else np.clip(allocation.equivalent(self._u), -math.pi, math.pi))
+        self._du = self._equivalent(self._u)
         self._x = x
         return Command(now, self._u.copy(), fp.rad_to_bam(self._u), mode, x.copy(),
                        tuple(used), stale, tuple(rejected))

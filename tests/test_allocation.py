@@ -45,10 +45,10 @@ def to_turn_raw(du_rad) -> tuple[int, int]:
 
 
 def test_trim_force_and_jacobian_follow_the_ring_geometry():
-    f, a = TRIM
-    # v(d) = (-sin d, -cos d): both pairs lean inwards at trim, the side forces cancel
-    np.testing.assert_allclose(ALLOC.trim_force, [-math.sin(f) - 0.942 * math.sin(a), -math.cos(f) - 0.942 * math.cos(a)])
-    assert abs(ALLOC.trim_force[0]) < 1e-3 and ALLOC.trim_force[1] < -1.3  # about 1.37 F_f upwards
+    # the design's trim (resultant vertical, rings 90 deg apart): the side forces cancel, and the
+    # resultant is the hypotenuse of the two pair forces, upwards (z down)
+    assert abs(ALLOC.trim_force[0]) < 1e-3
+    assert ALLOC.trim_force[1] == pytest.approx(-math.hypot(1.0, 0.942), rel=1e-3)
     eps = 1e-7
     for j in range(2):
         du = np.zeros(2)
