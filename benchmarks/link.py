@@ -3,7 +3,7 @@
 Prints (with ``--json``) the figures issue 5 asks for:
 
 * from a realtime run (default 60 s of the combined scenario, no recorder): ``deadline_misses``
-  (plant wake-ups more than one period late, start-up excluded), ``worst_plant_miss_ms``,
+  (plant wake-ups more than 1 ms late, start-up excluded), ``worst_plant_miss_ms``,
   ``controller_jitter_p99_ms``, ``sensor_to_command_ms`` {p50, p99} (age of the newest IMU sample
   when its command leaves), ``round_trip_ms`` {p50, p99} (sensor -> command -> applied);
 * ``zenoh_rtt_ms`` {p50, p99}: a bare ping-pong between two processes on this machine, the

@@ -96,7 +96,8 @@ class Tanker:
 
 @dataclass(frozen=True)
 class Integration:
-    dt_ns: int = param(1_000_000, unit="ns", min=1_000, max=100_000_000, doc="RK4 step")
+    dt_ns: int = param(2_500_000, unit="ns", min=1_000, max=100_000_000,
+                       doc="RK4 step; must divide the sensor, record and controller periods")
     baumgarte_omega_rad_s: float = param(40.0, unit="rad/s", min=0.0, max=1e4,
                                          doc="constraint stabilization natural frequency")
     baumgarte_zeta: float = param(1.0, unit="-", min=0.0, max=10.0, doc="constraint stabilization damping")

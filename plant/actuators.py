@@ -1,14 +1,22 @@
 """Fin actuators: servo model and fin-increment lookup, advanced together with the plant.
 
-Per integration step: the steady flow fields are sampled if the environment holds them per step,
-the servos move toward the command (lag, 400 deg/s slew, shortest way
-round), then the fin increments are looked up at the shaft angles and at the drogue's alpha and
-beta at the start of the step, and held over the RK4 step (a zero-order hold of the fin forces at
-the 1 ms step; the servo itself is discrete at that rate).
+Per integration step of length h, one evaluation of each slow input, taken at the middle of the
+step and held over the four RK4 stages (the midpoint rule, so the hold costs O(h^2) globally,
+not the O(h) of a hold at the step's start):
+- the steady flow fields (if the environment holds them per step), sampled at the nodes' predicted
+  midpoint positions P + h/2 V and at t + h/2;
+- the servos move toward the command (lag, 400 deg/s slew, shortest way round; discrete at the
+  step), and the fin increments are looked up at the shaft angle halfway through that move;
+- alpha and beta for that lookup are extrapolated linearly from their values at the midpoints of
+  the two previous steps (``FinActuators.alpha_beta_mid_rad``). Those come from the RK4 midpoint
+  stages, which see the same held fields as the forces; the values at a step's end would not (they
+  see the fields of the step's middle, an O(h) error that would make the whole scheme first order).
+``tests/test_plant_convergence.py`` measures the order.
 """
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -18,7 +26,15 @@ from .environment import sample_steady_fields
 from .fins.servo import servo_step
 from .fins.table import FinTableArrays, fin_coefficients
 from .integrator import rk4_combine, rk4_stage_state
-from .jit import borrowing_kernel
+from .jit import borrowing_kernel, inline_kernel
+
+_TWO_PI = 2.0 * math.pi
+
+
+@inline_kernel
+def _short_way(d):
+    """An angle difference mapped to [-pi, pi), rad (the servo moves less than half a turn a step)."""
+    return d - _TWO_PI * math.floor(d / _TWO_PI + 0.5)
 
 
 class FinActuators(NamedTuple):
@@ -27,6 +43,8 @@ class FinActuators(NamedTuple):
     table : FinTableArrays. angle_rad : (2,) shaft angles (forward, aft), rad, state.
     measured_rad : (2,) encoder readings, rad. cmd_rad : (2,) commanded angles, rad (input).
     servo : (3,) [tau_s, rate_max_rad_s, quant_rad].
+    alpha_beta_mid_rad : (2, 2) alpha and beta at the midpoints of the last step (row 0) and of the
+        one before (row 1), rad: state of the midpoint extrapolation, NaN until those steps exist.
     """
 
     table: FinTableArrays
@@ -34,12 +52,14 @@ class FinActuators(NamedTuple):
     measured_rad: np.ndarray
     cmd_rad: np.ndarray
     servo: np.ndarray
+    alpha_beta_mid_rad: np.ndarray
 
 
 def make_actuators(table: FinTableArrays, angle0_rad, tau_s: float, rate_max_rad_s: float, quant_rad: float) -> FinActuators:
     a = np.asarray(angle0_rad, dtype=float).reshape(2).copy()
     return FinActuators(table=table, angle_rad=a, measured_rad=a.copy(), cmd_rad=a.copy(),
-                        servo=np.array([tau_s, rate_max_rad_s, quant_rad], dtype=float))
+                        servo=np.array([tau_s, rate_max_rad_s, quant_rad], dtype=float),
+                        alpha_beta_mid_rad=np.full((2, 2), np.nan))
 
 
 @borrowing_kernel
@@ -75,23 +95,47 @@ def plant_steps(y, t_ns, dt_ns, n_steps, quat_index, model, env, fin_coef, work,
 def advance_with_fins(y, t_ns, dt_ns, n_steps, quat_index, model, env, fin_coef, work, act, stages):
     """``n_steps`` steps of servo update, fin lookup and one RK4 step; returns the new time, ns.
 
-    The fin increments of a step use alpha and beta from the last right-hand-side evaluation
-    before it (on entry: the caller's refresh of the current state; later: the previous step's
-    last stage, a predictor of its end state). ``work`` describes the final state on return.
+    Each step holds the steady fields and the fin increments at their midpoint values (module
+    notes). On entry ``work.alpha_beta`` must describe the current state (the caller's refresh);
+    it seeds the alpha/beta history the first two steps lack. ``work`` describes the final state
+    on return.
     """
     dt = dt_ns * 1e-9
+    h = 0.5 * dt
     n = model.n
+    k1, k2, k3, k4, yt = stages[0], stages[1], stages[2], stages[3], stages[4]
+    mid = act.alpha_beta_mid_rad
     for _ in range(n_steps):
+        t = t_ns * 1e-9
         if env.on[3] != 0:
-            # steady fields held over the step: sampled at its start (plant.environment notes)
             for i in range(n):
                 for k in range(3):
-                    work.P[i + 1, k] = y[3 * i + k]
-            work.out_of_mesh[0] += sample_steady_fields(env, t_ns * 1e-9, work.P, work.hints)
+                    work.P[i + 1, k] = y[3 * i + k] + h * y[3 * n + 3 * i + k]
+            work.out_of_mesh[0] += sample_steady_fields(env, t + h, work.P, work.hints)
+        f0 = act.angle_rad[0]
+        a0 = act.angle_rad[1]
         servo_step(act.angle_rad, act.cmd_rad, dt, act.servo[0], act.servo[1], act.servo[2],
                    act.angle_rad, act.measured_rad)
-        fin_coefficients(act.table, work.alpha_beta[0], work.alpha_beta[1], act.angle_rad[0],
-                         act.angle_rad[1], fin_coef)
-        t_ns = rk4_step(y, t_ns, dt_ns, quat_index, model, env, fin_coef, work, stages)
+        if mid[1, 0] == mid[1, 0]:
+            alpha, beta = 2.0 * mid[0, 0] - mid[1, 0], 2.0 * mid[0, 1] - mid[1, 1]
+        elif mid[0, 0] == mid[0, 0]:  # one step of history: hold its value
+            alpha, beta = mid[0, 0], mid[0, 1]
+        else:  # none: the current state's
+            alpha, beta = work.alpha_beta[0], work.alpha_beta[1]
+        fin_coefficients(act.table, alpha, beta, f0 + 0.5 * _short_way(act.angle_rad[0] - f0),
+                         a0 + 0.5 * _short_way(act.angle_rad[1] - a0), fin_coef)
+        # RK4 (the scheme of ``rk4_step``), keeping alpha and beta of the first midpoint stage
+        rhs(t, y, k1, model, env, fin_coef, work)
+        rk4_stage_state(y, k1, h, yt)
+        rhs(t + h, yt, k2, model, env, fin_coef, work)
+        for c in range(2):
+            mid[1, c] = mid[0, c]
+            mid[0, c] = work.alpha_beta[c]
+        rk4_stage_state(y, k2, h, yt)
+        rhs(t + h, yt, k3, model, env, fin_coef, work)
+        rk4_stage_state(y, k3, dt, yt)
+        rhs(t + dt, yt, k4, model, env, fin_coef, work)
+        rk4_combine(y, k1, k2, k3, k4, dt, quat_index)
+        t_ns += dt_ns
     rhs(t_ns * 1e-9, y, stages[0], model, env, fin_coef, work)
     return t_ns

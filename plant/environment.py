@@ -11,11 +11,12 @@ single place where the sources meet; the right-hand side calls it for all nodes 
 Two ways to evaluate the steady fields, one code path:
 - per stage (default): every right-hand-side evaluation walks the meshes; used by the equilibrium
   solver, the linearization and the validation tests;
-- held per step (``hold_steady_fields``): the integrator samples the steady perturbations at the
-  start of each step (``sample_steady_fields``) and the four RK stages reuse them. Over a 1 ms step
-  a node moves about a millimetre while the fields vary over metres, so the air velocity changes
-  by ~1e-3 m/s (1e-5 of the freestream); the mesh walks cost four times less. The gust is
-  evaluated per stage in both modes.
+- held per step (``hold_steady_fields``): the integrator samples the steady perturbations once
+  per step, at the nodes' predicted positions halfway through it (``sample_steady_fields``), and
+  the four RK stages reuse them (``plant.actuators``: the midpoint rule keeps the scheme second
+  order). The mesh walks cost four times less; over the 7 s combined run at a 2.5 ms step the
+  drogue path differs from the per-stage one by 9 micrometres (``tests/test_plant_convergence.py``).
+  The gust is evaluated per stage in both modes.
 """
 
 from __future__ import annotations
@@ -43,7 +44,7 @@ class Environment(NamedTuple):
     gust : GustTrack.
     on : (4,) int64 flags for wake, bow wave, turbulence, and steady fields held per step.
     scratch : (2, K, 3) work rows for K points (receiver-frame queries, one source's samples).
-    held : (K, 3) steady perturbation (wake + bow wave) sampled at the start of the step, m/s.
+    held : (K, 3) steady perturbation (wake + bow wave) sampled for the current step, m/s.
     p_R_T : (3,) scratch for the receiver position, m.
     """
 
@@ -146,7 +147,7 @@ def steady_perturbation(env, t_s, P, hints, W):
 
 @kernel
 def sample_steady_fields(env, t_s, P, hints):
-    """Refresh ``env.held`` at the start of a step (held mode); returns out-of-mesh lookups."""
+    """Refresh ``env.held`` at points P (K, 3), m, time t_s (held mode); returns out-of-mesh lookups."""
     K = P.shape[0]
     H = env.held[:K]
     for i in range(K):

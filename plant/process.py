@@ -7,7 +7,7 @@ It owns the Zenoh listen endpoint of the run. Each mode is one loop around the s
   delivers by then and a step marker (TIMESYNC) in one payload (``Keys.lockstep``: one Zenoh put
   per step, the costly part of publishing), then wait for the controller's command for that
   instant. Impairments are applied inside the plant side in sim time, so the run is deterministic.
-* ``realtime``: a 1 kHz loop paced on the monotonic clock; commands are applied as they arrive,
+* ``realtime``: a loop paced on the monotonic clock at the integration step (400 Hz by default); commands are applied as they arrive,
   sensor frames go out through wall-time impaired publishers.
 
 Fail-safe: the plant side's watchdog drives the fins to trim (or holds them) when no valid command
@@ -40,6 +40,9 @@ _SENSOR_STREAMS = (Stream.IMU, Stream.ATTITUDE, Stream.DGPS)
 _HEARTBEAT_NS = 1_000_000_000
 _LINK_STATS_NS = 1_000_000_000
 _YIELD_S = 50e-6
+# a step that starts more than this after its deadline is a deadline miss (issue 5's target),
+# whatever the step length
+_MISS_NS = 1_000_000
 # realtime: telemetry is encoded and sent this long after the record instant, in an iteration
 # without sensor frames, so its Python work never delays them
 _OUTPUT_PHASE_NS = 3_000_000
@@ -327,11 +330,11 @@ class PlantProcess:
     def _realtime_loop(self, side) -> None:
         self.sched = realtime_scheduling(self.opt.realtime_priority)
         epoch = self.epoch_ns
-        pacer = Pacer(side.dt_ns, epoch, spin_ns=int(self.opt.spin_us * 1e3), miss_ns=side.dt_ns)
+        pacer = Pacer(side.dt_ns, epoch, spin_ns=int(self.opt.spin_us * 1e3), miss_ns=_MISS_NS)
         self.loop_stats = pacer.stats
         peer_ns = int(self.opt.peer_timeout_s * 1e9)
         next_check = 0
-        # a step inside every record period (a 1 kHz record rate leaves only the instant itself)
+        # a step inside every record period (a record period of one step leaves only the instant itself)
         output_phase = (_OUTPUT_PHASE_NS % side.record_ns) // side.dt_ns * side.dt_ns
         while side.t_ns < side.end_ns and not self.stop.event.is_set():
             target = min(pacer.wait(), side.end_ns)

@@ -112,11 +112,11 @@ def test_points_outside_the_mesh_get_freestream_and_are_counted():
 
 
 def test_steady_fields_held_per_step_match_per_stage_lookups():
-    """Sampling the meshes once per 1 ms step instead of at every RK stage changes the bow-wave
-    drift by well under a millimetre (plant.environment notes)."""
+    """Sampling the meshes once per step (at its midpoint) instead of at every RK stage changes the
+    bow-wave drift by micrometres (plant.environment notes; held at the step's start it was 0.19 mm)."""
     held = simulate(scenario("bow_wave", scenario={"duration_s": 7.0}), control=False)
     stage = simulate(scenario("bow_wave", scenario={"duration_s": 7.0}, integration={"steady_fields": "per_stage"}),
                      control=False)
     d = np.abs(held["_series"]["p_D_T"] - stage["_series"]["p_D_T"]).max()
-    assert d < 1e-3, d  # measured 0.19 mm on a 0.57 m drift
+    assert d < 1e-5, d  # measured 0.2 um on a 0.57 m drift
     assert held["trajectory_digest"] != stage["trajectory_digest"]  # the two modes really differ
