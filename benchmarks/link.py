@@ -6,6 +6,10 @@ Prints (with ``--json``) the figures issue 5 asks for:
   (plant wake-ups more than 1 ms late, start-up excluded), ``worst_plant_miss_ms``,
   ``controller_jitter_p99_ms``, ``sensor_to_command_ms`` {p50, p99} (age of the newest IMU sample
   when its command leaves), ``round_trip_ms`` {p50, p99} (sensor -> command -> applied);
+* ``machine_stalls`` and ``plant_misses_in_machine_stalls``: near-idle canaries at the highest
+  SCHED_FIFO priority, one pinned to each CPU (benchmarks/stall_canary.py), watch the machine
+  during the realtime run; a plant miss that overlaps one of their stalls happened while a CPU
+  of the machine stood still;
 * ``zenoh_rtt_ms`` {p50, p99}: a bare ping-pong between two processes on this machine, the
   transport's own floor for comparison (benchmarks/zenoh_rtt.py);
 * from a lockstep run of the same scenario: ``lockstep_realtime_factor`` and, as its baseline,
@@ -59,9 +63,25 @@ def main(argv=None) -> int:
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
 
-    rt = run(a.scenario, "--mode", "realtime", "--duration", str(a.duration), timeout=a.duration * 3 + 300)
+    canaries = [subprocess.Popen([sys.executable, str(ROOT / "benchmarks" / "stall_canary.py"), "--cpu", str(c)],
+                                 stdout=subprocess.PIPE, text=True, env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))
+                for c in sorted(os.sched_getaffinity(0))]
+    try:
+        rt = run(a.scenario, "--mode", "realtime", "--duration", str(a.duration), timeout=a.duration * 3 + 300)
+    finally:
+        for c in canaries:
+            c.terminate()
+        watches = [json.loads(c.communicate(timeout=30)[0] or "{}") for c in canaries]
+    watch = {"stall_count": sum(w.get("stall_count", 0) for w in watches),
+             "worst_late_ms": max((w.get("worst_late_ms", 0.0) for w in watches), default=None),
+             "scheduling": sorted({w.get("scheduling") for w in watches}, key=str),
+             "stalls": [s for w in watches for s in w.get("stalls", [])]}
     t = rt["timing"]
     pl, cl = t["plant_loop"], t["controller_loop"]
+    from benchmarks.stall_canary import overlapping
+
+    in_stalls = overlapping(pl.get("misses_at", []), pl["epoch_monotonic_ns"], watch["stalls"])
+    ctrl_in_stalls = overlapping(cl.get("misses_at", []), cl["epoch_monotonic_ns"], watch["stalls"])
     ls = run(a.scenario, "--mode", "lockstep", "--duration", str(a.lockstep_duration))
 
     from drogue_hil.config import load_config, resolve_scenario_path
@@ -75,8 +95,12 @@ def main(argv=None) -> int:
         "startup_misses": pl.get("startup_misses"),
         "worst_plant_miss_ms": pl.get("worst_miss_ms"),
         "plant_lateness_ms": pl["lateness_ms"],
+        "machine_stalls": {"count": watch["stall_count"], "worst_ms": watch["worst_late_ms"],
+                           "canaries": len(watches), "canary_scheduling": watch["scheduling"]},
+        "plant_misses_in_machine_stalls": in_stalls,
         "controller_jitter_p99_ms": cl["period_jitter_ms"]["p99"],
         "controller_deadline_misses": cl["deadline_misses"],
+        "controller_misses_in_machine_stalls": ctrl_in_stalls,
         "sensor_to_command_ms": {k: t["sensor_to_command_ms"][k] for k in ("p50", "p99")},
         "round_trip_ms": {k: t["round_trip_ms"][k] for k in ("p50", "p99")},
         "link_up": {k: rt["link"]["up"][k] for k in ("sent", "received", "lost", "latency_ms")},

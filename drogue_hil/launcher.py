@@ -272,7 +272,10 @@ class Launcher:
             "sensor_to_command_ms": ctrl.get("sensor_to_command_ms"),
             "command_applied_ms": plant.get("command_applied_ms"),
             "controller_tick_us": ctrl.get("controller_tick_us"),
-            "scheduling": {"plant": plant.get("scheduling"), "controller": ctrl.get("scheduling")},
+            "scheduling": {"plant": plant.get("scheduling"), "controller": ctrl.get("scheduling"),
+                           "plant_transport": plant.get("transport_scheduling"),
+                           "controller_transport": ctrl.get("transport_scheduling"),
+                           "plant_threads": plant.get("threads"), "controller_threads": ctrl.get("threads")},
         }
         out["controller"] = ctrl.get("controller")
         if plant.get("controller_lost_at_s") is not None:

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from link import records
-from link.clock import Pacer, freeze_setup, gc_quiet, percentiles_ms, realtime_scheduling
+from link.clock import Pacer, freeze_setup, gc_quiet, percentiles_ms, realtime_scheduling, thread_scheduling
 from link.impairments import NONE, LinkProfile
 from link.keys import Keys
 from link.messages import Decoder, Encoder, Stream
@@ -102,6 +102,7 @@ class ControllerProcess:
         self.plant_lost = False
         self.plant_done = False
         self.sched = "not requested (lockstep)"
+        self.threads: dict[str, int] = {}
         self.loop_stats = None
         self.stop_reason = None
         self._stop = threading.Event()
@@ -285,6 +286,7 @@ class ControllerProcess:
 
     def _realtime_loop(self) -> None:
         self.sched = realtime_scheduling(self.opt.realtime_priority)
+        self.threads = thread_scheduling()
         if self._epoch is not None:
             self.clock = "epoch given on the command line"
         else:
@@ -339,6 +341,7 @@ class ControllerProcess:
             "mode": self.opt.mode,
             "wall_s": wall_s,
             "scheduling": self.sched,
+            "threads": self.threads,
             "clock": getattr(self, "clock", "sim time (lockstep)"),
             "loop": self.loop_stats.as_dict() if self.loop_stats is not None else None,
             "commands_sent": self.commands_sent,

@@ -47,6 +47,48 @@ def realtime_scheduling(priority: int = 50) -> str:
         return f"refused: {e.strerror or e}"
 
 
+def transport_scheduling(loop_priority: int) -> str:
+    """SCHED_FIFO one above ``loop_priority`` for the calling thread and the threads it starts next.
+
+    Call it on the loop's thread just before opening the transport session, then let the loop
+    lower itself to ``loop_priority`` (:func:`realtime_scheduling`). Threads inherit their
+    creator's policy, so Zenoh's runtime threads and the Python threads started later run above
+    the loop. Why: those threads take the GIL to hand samples to Python; at SCHED_OTHER any
+    ordinary process (the recorder, a test run) can preempt one while it holds the GIL, and the
+    realtime loop then waits a whole time slice for it. That gave plant deadline misses of 1-22 ms
+    that an idle canary at top priority (benchmarks/stall_canary.py) did not see. Their work is
+    short and event-driven, so running them above the loop costs it microseconds.
+    Returns what happened, in words (``"not requested"`` for ``loop_priority`` 0).
+    """
+    if loop_priority <= 0:
+        return "not requested (priority 0)"
+    return realtime_scheduling(loop_priority + 1)
+
+
+def thread_scheduling() -> dict[str, int]:
+    """How many of this process's threads run under each policy, e.g. ``{"SCHED_FIFO 51": 8}``.
+
+    Linux only (reads /proc/self/task); ``{}`` elsewhere. Threads that exit while being read are
+    skipped.
+    """
+    names = {getattr(os, n): n for n in ("SCHED_OTHER", "SCHED_FIFO", "SCHED_RR", "SCHED_BATCH", "SCHED_IDLE")
+             if hasattr(os, n)}
+    out: dict[str, int] = {}
+    try:
+        tids = os.listdir("/proc/self/task")
+    except OSError:
+        return out
+    for tid in tids:
+        try:
+            policy = os.sched_getscheduler(int(tid))
+            prio = os.sched_getparam(int(tid)).sched_priority
+        except OSError:
+            continue
+        label = names.get(policy, str(policy)) + (f" {prio}" if prio else "")
+        out[label] = out.get(label, 0) + 1
+    return dict(sorted(out.items()))
+
+
 def percentiles_ms(values_ns) -> dict:
     """``{"p50", "p99", "max"}`` in ms of a sequence of int ns (all None when it is empty)."""
     if not len(values_ns):
@@ -68,6 +110,7 @@ class LoopStats:
     period_ns: int
     miss_ns: int
     warmup_ns: int = 0
+    epoch_ns: int = 0  # monotonic time of bench time 0: places ``miss_at_ns`` on the machine's clock
 
     def __post_init__(self):
         self.lateness_ns = array("q")
@@ -96,7 +139,7 @@ class LoopStats:
                 "lateness_ms": percentiles_ms(self.lateness_ns), "period_jitter_ms": percentiles_ms(jitter),
                 "deadline_misses": self.misses, "miss_threshold_ms": self.miss_ns / 1e6,
                 "startup_misses": self.startup_misses, "warmup_ms": self.warmup_ns / 1e6,
-                "worst_miss_ms": self.worst_miss_ns / 1e6,
+                "worst_miss_ms": self.worst_miss_ns / 1e6, "epoch_monotonic_ns": self.epoch_ns,
                 "misses_at": [{"t_s": t / 1e9, "late_ms": late / 1e6} for t, late in self.miss_at_ns]}
 
 
@@ -166,7 +209,8 @@ class Pacer:
         self.epoch_ns = int(epoch_ns)
         self.spin_ns = int(spin_ns)
         self.phase_ns = int(phase_ns)
-        self.stats = LoopStats(self.period_ns, int(miss_ns if miss_ns is not None else period_ns), int(warmup_ns))
+        self.stats = LoopStats(self.period_ns, int(miss_ns if miss_ns is not None else period_ns), int(warmup_ns),
+                               self.epoch_ns)
         self._k = max((time.monotonic_ns() - self.epoch_ns - self.phase_ns) // self.period_ns, -1)
         self._last_wake: int | None = None
 

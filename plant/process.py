@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from link import records
-from link.clock import Pacer, freeze_setup, gc_quiet, percentiles_ms, realtime_scheduling
+from link.clock import Pacer, freeze_setup, gc_quiet, percentiles_ms, realtime_scheduling, thread_scheduling
 from link.impairments import NONE, LinkProfile
 from link.keys import Keys
 from link.messages import Decoder, Encoder, Stream, stream_of
@@ -152,6 +152,7 @@ class PlantProcess:
         self.events_sent = 0
         self.stop = _Stop()
         self.sched = "not requested (lockstep)"
+        self.threads: dict[str, int] = {}
         self.loop_stats = None
         self._next_hb = 0
         self._next_link = _LINK_STATS_NS
@@ -329,6 +330,7 @@ class PlantProcess:
 
     def _realtime_loop(self, side) -> None:
         self.sched = realtime_scheduling(self.opt.realtime_priority)
+        self.threads = thread_scheduling()
         epoch = self.epoch_ns
         pacer = Pacer(side.dt_ns, epoch, spin_ns=int(self.opt.spin_us * 1e3), miss_ns=_MISS_NS)
         self.loop_stats = pacer.stats
@@ -378,6 +380,7 @@ class PlantProcess:
             "loop_wall_s": loop_wall_s,
             "realtime_factor": summary["duration_s"] / loop_wall_s if loop_wall_s > 0 else None,
             "scheduling": self.sched,
+            "threads": self.threads,
             "loop": self.loop_stats.as_dict() if self.loop_stats is not None else None,
             "deadline_misses": self.loop_stats.misses if self.loop_stats is not None else 0,
             "controller_lost_at_s": None if self.controller_lost_at_ns is None else self.controller_lost_at_ns * 1e-9,

@@ -246,4 +246,14 @@ def test_short_realtime_run_with_jitter_and_loss(tmp_path):
     assert 4.5 < up["latency_ms"]["p50"] < 15 and 4.5 < down["latency_ms"]["p50"] < 15
     assert run["timing"]["plant_loop"]["lateness_ms"]["p50"] < 0.5
     assert run["timing"]["controller_loop"]["iterations"] > 150
+    sched = run["timing"]["scheduling"]
+    for side in ("plant", "controller"):
+        if sched[side].startswith("SCHED_FIFO"):
+            # every thread of the process (Zenoh's too) is realtime: none can hold the GIL while an
+            # ordinary process preempts it (link.clock.transport_scheduling)
+            threads = sched[f"{side}_threads"]
+            assert threads and all(k.startswith("SCHED_FIFO") for k in threads), threads
+            assert sched[f"{side}_transport"] == f"SCHED_FIFO {int(sched[side].split()[1]) + 1}"
+        else:
+            assert sched[side].startswith("refused") or sched[side].startswith("not requested")
     assert processes_left(tmp_path) == []

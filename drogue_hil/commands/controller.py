@@ -35,6 +35,7 @@ def add_parser(sub) -> None:
 def run(args) -> dict:
     from flight_controller.process import ControllerLinkOptions, ControllerProcess
     from flight_controller.runner import ControllerSide
+    from link.clock import transport_scheduling
     from link.transport import session
 
     from ..simulation import load_controller
@@ -54,11 +55,13 @@ def run(args) -> dict:
                                 realtime_priority=max(cfg.link.realtime_priority - 1, 0) if cfg.link.realtime_priority else 0,
                                 seed=cfg.scenario.seed if args.seed is None else args.seed)
     connect = args.zenoh_connect or [DEFAULT_ENDPOINT]
+    transport = transport_scheduling(opt.realtime_priority) if not lockstep else "not requested (lockstep)"
     with session("peer", listen=args.zenoh_listen or [], connect=connect) as z:
         proc = ControllerProcess(side, z, keys, key, opt)
         progress(f"connecting to {', '.join(connect)}, prefix {keys.prefix}")
         report = proc.run()
     report.update(scenario=cfg.meta.name, process="controller", control=not args.no_control,
+                  transport_scheduling=transport,
                   controller=cfg.scenario.controller_law if not args.no_control else None)
     write_report(args.report, report)
     return report

@@ -36,6 +36,7 @@ def add_parser(sub) -> None:
 
 def run(args) -> dict:
     from link.impairments import NONE
+    from link.clock import transport_scheduling
     from link.transport import session
     from plant.process import PlantLinkOptions, PlantProcess, log_line
 
@@ -58,6 +59,7 @@ def run(args) -> dict:
                            run_info={"scenario": cfg.meta.name, "seed": s.seed, "source": cfg.source,
                                      "control": not args.no_control,
                                      "duration_s": side.end_ns * 1e-9, "segments": s.model.n})
+    transport = transport_scheduling(opt.realtime_priority) if not lockstep else "not requested (lockstep)"
     with session("peer", listen=listen, connect=args.zenoh_connect or []) as z:
         proc = PlantProcess(side, z, keys, key, opt)
         log_line(f"listening on {', '.join(listen)}, prefix {keys.prefix}: waiting for the controller")
@@ -67,7 +69,7 @@ def run(args) -> dict:
         finally:
             proc.close()
         progress(f"done in {time.perf_counter() - t0:.1f} s")
-    report.update(scenario=cfg.meta.name, seed=s.seed, process="plant")
+    report.update(scenario=cfg.meta.name, seed=s.seed, process="plant", transport_scheduling=transport)
     write_report(args.report, report)
     return report
 
