@@ -89,6 +89,7 @@ class PlantSide:
         sensor_seed = int(np.random.SeedSequence(s.seed).spawn(1)[0].generate_state(1)[0])
         self.sensors = SensorSuite(self.sensor_params, sensor_seed, step_ns=cfg.integration.dt_ns)
         self.dt_ns = cfg.integration.dt_ns
+        self._g_mps2 = float(s.model.g)  # a Python float: what SensorTruth.borrowed takes directly
         self.record_ns = int(round(1e9 / cfg.scenario.record_rate_hz))
         self.tick_ns = int(round(1e9 / cfg.design.controller_rate_hz))
         sp_ = self.sensor_params
@@ -157,7 +158,7 @@ class PlantSide:
             raise ValueError(f"advance_to({t_end_ns}): not a multiple of the step {dt} ns")
         # locals: this loop runs every chunk of every run
         down, up, sensors, chunk_ns, record_ns, g = (self.down, self.up, self.sensors, self.chunk_ns,
-                                                     self.record_ns, self.setup.model.g)
+                                                     self.record_ns, self._g_mps2)
         while plant.t_ns < t_end_ns:
             for cmd in down.pop_due(plant.t_ns):
                 self.apply_command(cmd)
@@ -170,7 +171,8 @@ class PlantSide:
             plant.advance((nxt - t) // dt)
             now = plant.t_ns
             if now >= sensors.next_due_ns:
-                for sample in sensors.step(now, SensorTruth(*plant.drogue_motion(), g)):
+                # the plant's own arrays, read by the sensors right here (no copies; checked)
+                for sample in sensors.step(now, SensorTruth.borrowed(*plant.drogue_motion(), g)):
                     up.push(now, sample)
             if now % record_ns == 0:
                 self._record()

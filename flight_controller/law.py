@@ -91,6 +91,14 @@ class Command:
     rejected: tuple[str, ...]
 
 
+def _command(**fields) -> Command:
+    """A :class:`Command` from all its fields, without the frozen dataclass's ``__init__`` (one
+    ``object.__setattr__`` per field): :meth:`FixedLaw.step` builds one every tick."""
+    command = object.__new__(Command)
+    command.__dict__.update(fields)
+    return command
+
+
 class RawCommand(NamedTuple):
     """Integer result of :meth:`FixedCore.step` (state in the core's Q format)."""
 
@@ -645,6 +653,14 @@ class FixedLaw:
         self._raw_hi = np.array([g.y_fmt.raw_max for g in fixed.groups], dtype=np.int64)
         self._x_lsb = fixed.x_fmt.lsb
         self._rad_per_bam = math.ldexp(2.0 * math.pi, -fp.BAM_BITS)
+        # the per-tick hot path of step(): each group's slice of the buffer as a view, and the two
+        # scale factors as arrays (array * array skips numpy's scalar promotion: the same products,
+        # a third faster)
+        core = self.core
+        self._slots = tuple(zip(range(len(core._names)), core._names, core._shapes,
+                                (self._y[sl] for sl in core._slices)))
+        self._rad_per_bam_v = np.full(core._u.shape, self._rad_per_bam)
+        self._x_lsb_v = np.full(core._x.shape, self._x_lsb)
 
     @classmethod
     def from_gains(cls, gains: Gains, params: LawParams = LawParams()) -> FixedLaw:
@@ -690,9 +706,9 @@ class FixedLaw:
             return self._step_reference(now_ns, measurements)
         if not core._name_set.issuperset(measurements):
             _unknown_groups(measurements, core._names)
-        present, ok, y_buf, shapes, slices = core._present, core._ok, self._y, core._shapes, core._slices
+        present, ok, stamps = core._present, core._ok, core._stamps
         offered = []
-        for i, name in enumerate(core._names):
+        for i, name, shape, y_view in self._slots:
             if name not in measurements:
                 present[i] = False
                 continue
@@ -702,20 +718,20 @@ class FixedLaw:
                 y = np.asarray(y, dtype=np.float64)
             except (TypeError, ValueError):
                 y = None
-            good = y is not None and y.shape == shapes[i]
+            good = y is not None and y.shape == shape
             if good:
-                y_buf[slices[i]] = y
+                y_view[...] = y  # into self._y
             offered.append((i, wdk.as_ns(sample_ns), good))
         now = core._watchdog.begin_tick(now_ns)
         for i, stamp, good in offered:
             ok[i] = good and stamp is not None
             if stamp is not None:
-                core._stamps[i] = kernel_stamp(stamp, now)
-        sensor_driver.quantize_groups(y_buf, core._rows, ok, self._scale, self._raw_lo, self._raw_hi,
+                stamps[i] = kernel_stamp(stamp, now)
+        sensor_driver.quantize_groups(self._y, core._rows, ok, self._scale, self._raw_lo, self._raw_hi,
                                       core._y_raw)
         rc = core._step_packed(now)
-        return Command(now, rc.u_bam * self._rad_per_bam, rc.u_bam, rc.mode, rc.x_raw * self._x_lsb,
-                       rc.used, rc.stale, rc.rejected)
+        return _command(t_ns=now, u_rad=rc.u_bam * self._rad_per_bam_v, u_bam=rc.u_bam, mode=rc.mode,
+                        x_hat=rc.x_raw * self._x_lsb_v, used=rc.used, stale=rc.stale, rejected=rc.rejected)
 
     def warm(self) -> None:
         """Run the compiled ingest and tick once on scratch copies of the state; changes nothing.

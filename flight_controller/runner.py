@@ -12,13 +12,14 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from link.samples import FinCommand, FinMode, Sample
+from link.samples import FinCommand, FinMode, Sample, from_normal
 
 from .law import Command
 from .measurements import MeasurementLatch
 from .watchdog import Mode
 
 _TWO_PI = 2.0 * math.pi
+_MODE_NAMES = {m: m.name for m in Mode}  # a dict lookup is cheaper than the enum's name property
 
 
 def wrap_pi(angle_rad: float) -> float:
@@ -57,6 +58,7 @@ class ControllerSide:
         self.groups = tuple(groups)
         self.u_trim_rad = np.asarray(u_trim_rad, dtype=float).reshape(2)
         self.lockstep = bool(lockstep)
+        self._trim_wire_rad = tuple(wrap_pi(u) for u in self.u_trim_rad)  # the PASSIVE command's angles
         self.latch = MeasurementLatch()
         self.last: Command | None = None
         self.mode_ticks: dict[str, int] = {}
@@ -87,17 +89,27 @@ class ControllerSide:
     def tick(self, now_ns: int) -> FinCommand:
         """The command for controller time ``now_ns`` (ns), from the newest samples offered."""
         if self.law is None:
-            fwd, aft = (wrap_pi(u) for u in self.u_trim_rad)
             self._count("PASSIVE")
-            return FinCommand(now_ns, fwd, aft, FinMode.PASSIVE, self.lockstep)
+            return self._command(now_ns, *self._trim_wire_rad, FinMode.PASSIVE)
         c = self.law.step(now_ns, self.latch.snapshot())
         self.last = c
-        self._count(c.mode.name)
-        if c.mode is Mode.FAILSAFE and self._last_mode is not Mode.FAILSAFE and self._last_mode is not None:
+        law_mode = c.mode
+        self._count(_MODE_NAMES[law_mode])
+        if law_mode is Mode.FAILSAFE and self._last_mode is not Mode.FAILSAFE and self._last_mode is not None:
             self.failsafe_entries += 1
-        self._last_mode = c.mode
-        mode = FinMode.FAILSAFE if c.mode is Mode.FAILSAFE else FinMode.ACTIVE
-        return FinCommand(now_ns, wrap_pi(c.u_rad[0]), wrap_pi(c.u_rad[1]), mode, self.lockstep)
+        self._last_mode = law_mode
+        mode = FinMode.FAILSAFE if law_mode is Mode.FAILSAFE else FinMode.ACTIVE
+        u = c.u_rad.tolist()  # Python floats in one call (the same values as float(c.u_rad[i]))
+        return self._command(now_ns, wrap_pi(u[0]), wrap_pi(u[1]), mode)
+
+    def _command(self, now_ns, fwd_rad: float, aft_rad: float, mode: FinMode) -> FinCommand:
+        """The fin command of a tick; ``fwd_rad``, ``aft_rad`` Python floats from :func:`wrap_pi`."""
+        if type(now_ns) is int and now_ns >= 0:
+            # one command a tick, its fields normal already (floats from wrap_pi, a FinMode
+            # member, a bool): built without FinCommand's conversions
+            return from_normal(FinCommand, t_ns=now_ns, delta_fwd_rad=fwd_rad, delta_aft_rad=aft_rad, mode=mode,
+                               lockstep=self.lockstep)
+        return FinCommand(now_ns, fwd_rad, aft_rad, mode, self.lockstep)  # converts, or says what is wrong
 
     def _count(self, mode: str) -> None:
         self.mode_ticks[mode] = self.mode_ticks.get(mode, 0) + 1

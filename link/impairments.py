@@ -53,6 +53,8 @@ _MAX_MS = 60_000.0
 
 
 def _ns(value, name: str) -> int:
+    if type(value) is int:  # the common case first: every push and pop passes here
+        return value
     try:
         return operator.index(value)
     except TypeError:
@@ -271,6 +273,8 @@ class ImpairedChannel:
         out = []
         with self._lock:
             heap, st = self._heap, self.stats
+            if not heap or heap[0][0] > now_ns:  # nothing due: most calls of a simulation loop
+                return out
             while heap and heap[0][0] <= now_ns:
                 t_del, _, index, is_copy, t_push, payload = heapq.heappop(heap)
                 st.delivered += 1

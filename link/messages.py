@@ -79,7 +79,8 @@ from pymavlink.dialects.v20 import common as mav
 
 from .samples import (
     COMPONENTS, COMPONENTS_BY_ADDRESS, CONTROLLER, PLANT, AttitudeSample, Component, DgpsSample,
-    FinCommand, FinMode, Heartbeat, ImuSample, Sample, State, StepMarker, TruthSample, quat_norm_ok,
+    FinCommand, FinMode, Heartbeat, ImuSample, Sample, State, StepMarker, TruthSample, from_normal,
+    quat_norm_ok,
 )
 from .sequence import SequenceStats, SequenceTracker, Verdict
 from .signing import SignatureChecker, SigningKey, configure_receiver, configure_sender
@@ -454,12 +455,9 @@ _TRUTH_STRUCT = mav.MAVLink_hil_state_quaternion_message.unpacker
 _ZEROS_F32 = (0.0,) * 14
 
 
-def _normal(cls, **fields):
-    """A sample from field values already in its normal form (int ``t_ns``, tuples of Python
-    floats, float scalars, enum members): what its ``__post_init__`` would leave unchanged."""
-    sample = object.__new__(cls)
-    sample.__dict__.update(fields)
-    return sample
+#: A sample from field values already in its normal form (int ``t_ns``, tuples of Python floats,
+#: float scalars, enum members): what its ``__post_init__`` would leave unchanged.
+_normal = from_normal
 
 
 def _quantize_imu(s: ImuSample) -> ImuSample:

@@ -52,6 +52,24 @@ def _time(name: str, value) -> int:
     return int(value)
 
 
+def from_normal(cls, **fields):
+    """A sample of ``cls`` from field values already in the normal form its ``__post_init__``
+    produces (int ``t_ns`` >= 0, tuples of Python floats of the right lengths, float scalars,
+    enum members, bools), which it would leave unchanged; built without running it.
+
+    Only for producers whose values are normal by construction: the sensor channels
+    (:mod:`plant.sensors.channels`: schedule instants and ``tolist()`` of their float64 outputs),
+    :func:`link.messages.quantize` (values fresh from ``struct.unpack``) and the controller side's
+    fin commands (:class:`flight_controller.runner.ControllerSide`: a checked int stamp, floats,
+    an enum member). Anything else, above all whatever arrives from a config or the wire, goes
+    through the class's constructor, which checks and converts. Skipping ``__post_init__`` saves
+    ~1.3 us of a ~1.7 us construction, for every sample of every step.
+    """
+    sample = object.__new__(cls)
+    sample.__dict__.update(fields)
+    return sample
+
+
 def _fix(obj, vectors: tuple[tuple[str, int], ...] = ()) -> None:
     """Normalise fields of a frozen dataclass in place: t_ns to int, vectors (name, length) to float
     tuples. Writes the instance dict directly: what ``object.__setattr__`` does for these classes."""
@@ -185,10 +203,11 @@ class DgpsSample:
 
     def __post_init__(self):
         _fix(self, (("p_TD_T", 3),))
-        object.__setattr__(self, "accuracy_m", float(self.accuracy_m))
-        if not 0 <= int(self.nsats) <= 255:
-            raise ValueError(f"nsats must be in 0..255, got {self.nsats}")
-        object.__setattr__(self, "nsats", int(self.nsats))
+        d = self.__dict__  # frozen: write where object.__setattr__ would (as _fix does)
+        d["accuracy_m"] = float(d["accuracy_m"])
+        if not 0 <= int(d["nsats"]) <= 255:
+            raise ValueError(f"nsats must be in 0..255, got {d['nsats']}")
+        d["nsats"] = int(d["nsats"])
 
 
 @dataclass(frozen=True)
@@ -216,10 +235,12 @@ class FinCommand:
 
     def __post_init__(self):
         _fix(self)
-        object.__setattr__(self, "delta_fwd_rad", float(self.delta_fwd_rad))
-        object.__setattr__(self, "delta_aft_rad", float(self.delta_aft_rad))
-        object.__setattr__(self, "mode", FinMode(self.mode))
-        object.__setattr__(self, "lockstep", bool(self.lockstep))
+        # frozen: write where object.__setattr__ would (as _fix does; one command every tick)
+        d = self.__dict__
+        d["delta_fwd_rad"] = float(d["delta_fwd_rad"])
+        d["delta_aft_rad"] = float(d["delta_aft_rad"])
+        d["mode"] = FinMode(d["mode"])
+        d["lockstep"] = bool(d["lockstep"])
 
 
 @dataclass(frozen=True)
@@ -318,5 +339,5 @@ Sample = ImuSample | AttitudeSample | DgpsSample | FinCommand | TruthSample | He
 
 def quat_norm_ok(q: Quat, tol: float = 1e-3) -> bool:
     """True when ``q`` is finite and of unit norm within ``tol``."""
-    n = math.sqrt(sum(c * c for c in q))
+    n = math.sqrt(sum([c * c for c in q]))  # a list: faster than a generator, same sum
     return math.isfinite(n) and abs(n - 1.0) <= tol

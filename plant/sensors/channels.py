@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from link.samples import AttitudeSample, DgpsSample, ImuSample
+from link.samples import AttitudeSample, DgpsSample, ImuSample, from_normal
 
 from . import kernels as k
 from .params import DEG, G0_MPS2, AhrsParams, DgpsParams, ImuParams
@@ -35,7 +35,12 @@ class _Normals:
 
 
 class Channel:
-    """Schedule shared by the sensors: sample instants ``n * period_ns``, delivery ``latency_ns`` later."""
+    """Schedule shared by the sensors: sample instants ``n * period_ns``, delivery ``latency_ns`` later.
+
+    :meth:`measure` builds its sample with :func:`link.samples.from_normal`: its values are normal
+    by construction (an int instant on the schedule, ``tolist()`` of a float64 output, parameters
+    checked and converted by :mod:`.params`), so the sample's own checks could not change them.
+    """
 
     sample_type: type
     latency_ns: int = 0
@@ -75,8 +80,8 @@ class ImuChannel(Channel):
     def measure(self, t_ns: int, truth) -> ImuSample:
         k.imu_measure(truth.q_TB, truth.w_B, truth.a_D_T, truth.g_mps2, self.noise.z, self.noise.next_row(),
                       self.cfg, self.bias, self.out)
-        v = self.out.tolist()
-        return ImuSample(t_ns, v[:3], v[3:])
+        v = tuple(self.out.tolist())
+        return from_normal(ImuSample, t_ns=t_ns, f_D=v[:3], omega_D=v[3:])
 
 
 class AhrsChannel(Channel):
@@ -93,8 +98,8 @@ class AhrsChannel(Channel):
 
     def measure(self, t_ns: int, truth) -> AttitudeSample:
         k.ahrs_measure(truth.q_TB, truth.w_B, self.noise.z, self.noise.next_row(), self.cfg, self.out)
-        v = self.out.tolist()
-        return AttitudeSample(t_ns, v[:4], v[4:])
+        v = tuple(self.out.tolist())
+        return from_normal(AttitudeSample, t_ns=t_ns, q_TD=v[:4], omega_D=v[4:])
 
 
 class DgpsChannel(Channel):
@@ -112,10 +117,11 @@ class DgpsChannel(Channel):
         # start in the stationary distribution, so the error statistics do not depend on time
         self.err = rng.standard_normal(3) * p.sigma_m
         self.noise = _Normals(rng, k.DGPS_NORMALS)
-        self.accuracy_m = p.sigma_m
-        self.nsats = p.nsats
+        self.accuracy_m = float(p.sigma_m)
+        self.nsats = int(p.nsats)
         self.out = np.empty(3)
 
     def measure(self, t_ns: int, truth) -> DgpsSample:
         k.dgps_measure(truth.p_D_T, self.p_TA_T, self.noise.z, self.noise.next_row(), self.cfg, self.err, self.out)
-        return DgpsSample(t_ns, self.out.tolist(), self.accuracy_m, self.nsats)
+        return from_normal(DgpsSample, t_ns=t_ns, p_TD_T=tuple(self.out.tolist()), accuracy_m=self.accuracy_m,
+                           nsats=self.nsats)

@@ -13,9 +13,10 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
-from ..jit import kernel
+from ..jit import FASTMATH, kernel
 
 # IMU configuration vector layout and normals per sample
 ACC_SIGMA, GYR_SIGMA, ACC_WALK, GYR_WALK, ACC_LSB, GYR_LSB, ACC_LIMIT, GYR_LIMIT = range(8)
@@ -36,6 +37,41 @@ def adc(x, lsb, limit):
     if limit > 0.0:
         x = min(max(x, -limit), limit)
     return x
+
+
+@kernel
+def _sum_is_finite(v):
+    total = 0.0
+    for i in range(v.shape[0]):
+        total += v[i]
+    return math.isfinite(total)
+
+
+_C_VECTOR = numba.float64[::1]
+
+
+# Compiled for exactly these types, eagerly: any other argument (another dtype, a non-contiguous
+# array, a list) is a TypeError instead of a new specialization, so the caller needs no Python
+# type checks of its own (numba's dispatcher makes them anyway).
+@numba.njit(numba.boolean(_C_VECTOR, _C_VECTOR, _C_VECTOR, _C_VECTOR, numba.float64, numba.float64),
+            cache=True, fastmath=set(FASTMATH), error_model="numpy")
+def truth_ok(p_D_T, a_D_T, q_TB, w_B, g, quat_tol):
+    """True when a sensor truth passes the checks of :class:`plant.sensors.suite.SensorTruth`.
+
+    The same tests in one compiled call: shapes (3,), (3,), (4,), (3,); each vector's sum is
+    finite (NaN and inf propagate into it); ``g`` is finite; ``|q_TB|`` is within ``quat_tol`` of
+    1; every sum taken in the same order as there, so that the two accept exactly the same values.
+    Arguments: C-contiguous float64 arrays and floats, else TypeError.
+    """
+    if p_D_T.shape[0] != 3 or a_D_T.shape[0] != 3 or q_TB.shape[0] != 4 or w_B.shape[0] != 3:
+        return False
+    if not (_sum_is_finite(p_D_T) and _sum_is_finite(a_D_T) and _sum_is_finite(q_TB)
+            and _sum_is_finite(w_B) and math.isfinite(g)):
+        return False
+    norm2 = 0.0
+    for i in range(q_TB.shape[0]):
+        norm2 += q_TB[i] * q_TB[i]
+    return abs(math.sqrt(norm2) - 1.0) <= quat_tol
 
 
 @kernel

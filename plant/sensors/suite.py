@@ -49,7 +49,8 @@ class SensorTruth:
     g_mps2 : float
         Gravity along +Z (down), m/s^2.
 
-    The arrays are copies, so the plant may go on mutating its state.
+    The arrays are copies, so the plant may go on mutating its state (except in a truth from
+    :meth:`borrowed`).
     """
 
     p_D_T: np.ndarray
@@ -69,6 +70,38 @@ class SensorTruth:
         if isinstance(g, bool) or not isinstance(g, (int, float, np.floating)) or not math.isfinite(g):
             raise ValueError(f"SensorTruth.g_mps2 must be a finite number, got {g!r}")
         d["g_mps2"] = float(g)
+
+    @classmethod
+    def borrowed(cls, p_D_T: np.ndarray, a_D_T: np.ndarray, q_TB: np.ndarray, w_B: np.ndarray,
+                 g_mps2: float) -> SensorTruth:
+        """A truth over the caller's own arrays, for a caller that hands it to
+        :meth:`SensorSuite.step` at once and keeps nothing of it (the plant side, every step).
+
+        No copies (the arrays are read before the plant moves on: the channels measure within
+        :meth:`SensorSuite.step` and keep only their outputs) and one compiled call
+        (:func:`.kernels.truth_ok`) for the constructor's value checks: ~1.5 us instead of ~5 us,
+        twice a controller tick. A truth that fails them goes through the constructor, for its
+        error message.
+
+        Parameters
+        ----------
+        p_D_T, a_D_T, w_B : ndarray of float64, shape (3,)
+        q_TB : ndarray of float64, shape (4,)
+            As the attributes: views into the plant's state (:meth:`plant.plant.Plant.drogue_motion`).
+        g_mps2 : float
+
+        Arguments of any other type, dtype or shape take the constructor (copied and checked), so
+        the result is always a valid truth or the constructor's error.
+        """
+        try:  # the kernel takes only C-contiguous float64 arrays (TypeError otherwise)
+            ok = type(g_mps2) is float and kernels.truth_ok(p_D_T, a_D_T, q_TB, w_B, g_mps2, _QUAT_NORM_TOL)
+        except (TypeError, AttributeError):  # AttributeError: a plain function under NUMBA_DISABLE_JIT
+            ok = False
+        if ok:
+            truth = object.__new__(cls)  # frozen: fill the instance dict as __post_init__ does
+            truth.__dict__.update(p_D_T=p_D_T, a_D_T=a_D_T, q_TB=q_TB, w_B=w_B, g_mps2=g_mps2)
+            return truth
+        return cls(p_D_T, a_D_T, q_TB, w_B, g_mps2)  # anything else: copied, checked, or a clear error
 
 
 _TRUTH_VECTORS = (("p_D_T", 3), ("a_D_T", 3), ("q_TB", 4), ("w_B", 3))
@@ -190,11 +223,16 @@ class SensorSuite:
         return out
 
     def _earliest(self) -> int:
-        due = min((c.next_ns for c in self._channels), default=_NEVER)
-        return min(due, self._pending[0][0]) if self._pending else due
+        due = self._pending[0][0] if self._pending else _NEVER
+        for c in self._channels:  # a loop, not min() over a generator: this runs every sample step
+            if c.next_ns < due:
+                due = c.next_ns
+        return due
 
 
 def _ns(name: str, value) -> int:
+    if type(value) is int and value >= 0:  # the common case first: every sample step passes here
+        return value
     if isinstance(value, bool):
         raise TypeError(f"{name} must be an integer number of ns, got {value!r}")
     try:
