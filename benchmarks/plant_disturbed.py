@@ -37,10 +37,11 @@ def rtf(setup, env, sim_s: float, repeats: int) -> float:
     act = make_actuators(setup.table, setup.u_trim, 0.02, np.radians(400), 0.0)
     best = float("inf")
     for _ in range(repeats):
-        p = Plant(setup.model, env, setup.reference.state(), 1_000_000, actuators=act._replace(
+        dt_ns = setup.cfg.integration.dt_ns
+        p = Plant(setup.model, env, setup.reference.state(), dt_ns, actuators=act._replace(
             angle_rad=setup.u_trim.copy(), cmd_rad=setup.u_trim.copy()))
         t0 = time.perf_counter()
-        p.advance(int(sim_s * 1000))
+        p.advance(int(round(sim_s * 1e9 / dt_ns)))
         best = min(best, time.perf_counter() - t0)
     return sim_s / best
 
@@ -51,7 +52,8 @@ def main(argv=None) -> None:
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
-    out = {"sim_s": a.sim_s, "segments": 40}
+    out = {"sim_s": a.sim_s, "segments": 40,
+           "dt_ns": load_config(CONFIG_DIR / "scenarios" / "wake.toml").integration.dt_ns}
     for name in ("wake", "bow_wave", "turbulence", "combined"):
         s = setup_run(load_config(CONFIG_DIR / "scenarios" / f"{name}.toml"), duration_s=a.sim_s)
         if name == "wake":
