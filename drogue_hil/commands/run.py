@@ -76,7 +76,10 @@ def human(r: dict) -> str:
         lines.append(f"  plant loop: lateness p99 {_ms((pl.get('lateness_ms') or {}).get('p99'))}, deadline misses "
                      f"{r['deadline_misses']}; controller jitter p99 {_ms((cl.get('period_jitter_ms') or {}).get('p99'))}")
         lines.append(f"  sensor->command p99 {_ms((t['sensor_to_command_ms'] or {}).get('p99'))}, sensor->command->applied "
-                     f"p99 {_ms((t['round_trip_ms'] or {}).get('p99'))}; scheduling {t['scheduling']}")
+                     f"p99 {_ms((t['round_trip_ms'] or {}).get('p99'))}")
+        sc = t["scheduling"]
+        lines.append("  scheduling: " + "; ".join(
+            f"{side} {sc.get(side)} (transport threads {sc.get(side + '_transport')})" for side in ("plant", "controller")))
     lines.append(f"  fail-safe events {r['failsafe_events']}, rejected commands {r['rejected_commands']}, "
                  f"digest {r['trajectory_digest']}")
     if r.get("controller_lost_at_s") is not None:
