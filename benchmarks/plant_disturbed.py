@@ -34,12 +34,11 @@ from plant.plant import Plant  # noqa: E402
 
 
 def rtf(setup, env, sim_s: float, repeats: int) -> float:
-    act = make_actuators(setup.table, setup.u_trim, 0.02, np.radians(400), 0.0)
     best = float("inf")
     for _ in range(repeats):
         dt_ns = setup.cfg.integration.dt_ns
-        p = Plant(setup.model, env, setup.reference.state(), dt_ns, actuators=act._replace(
-            angle_rad=setup.u_trim.copy(), cmd_rad=setup.u_trim.copy()))
+        act = make_actuators(setup.table, setup.u_trim, 0.02, np.radians(400), 0.0)  # fresh state each repeat
+        p = Plant(setup.model, env, setup.reference.state(), dt_ns, actuators=act)
         t0 = time.perf_counter()
         p.advance(int(round(sim_s * 1e9 / dt_ns)))
         best = min(best, time.perf_counter() - t0)
