@@ -120,6 +120,7 @@ class PlantSide:
         self._failsafe_ns = 0
         self.series = Series()
         self.max_drift = self.plant.link_length_error()  # also loads the compiled kernel now
+        self.sensors.warm(SensorTruth.borrowed(*self.plant.drogue_motion(), self._g_mps2))
         self._record()
         if telemetry:  # encode the first record now: loads the compiled helpers before any loop runs
             self._encode_snapshot(self._snapshots.pop())

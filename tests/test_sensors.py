@@ -414,3 +414,16 @@ def test_parameter_table_is_complete_and_loads_from_toml_tables():
     assert p.imu.rate_hz == 400.0 and p.dgps.p_TA_T_m == (1.0, 2.0, 3.0) and p.ahrs == AhrsParams()
     with pytest.raises(ConfigError, match=r"s\.toml: imu\.accel_range_g: value -1 g out of bounds"):
         build(SensorParams, {"imu": {"accel_range_g": -1}}, "s.toml")
+
+
+def test_warming_the_kernels_changes_no_sample():
+    """``SensorSuite.warm`` runs each kernel on scratch state: the samples after it are the very
+    ones of a suite never warmed (same noise draws, same bias walk, same DGPS error)."""
+    tr = truth(a=(0.3, -0.2, 0.1), w=(0.01, 0.02, -0.03))
+    cold, warm = suite(seed=11), suite(seed=11)
+    bias_before = warm.imu_bias
+    warm.warm(tr)
+    np.testing.assert_array_equal(warm.imu_bias[0], bias_before[0])
+    a, b = run(cold, tr, 300 * MS), run(warm, tr, 300 * MS)
+    assert len(a) == len(b) > 60
+    assert a == b

@@ -52,6 +52,11 @@ class Channel:
     def measure(self, t_ns: int, truth):  # pragma: no cover - interface
         raise NotImplementedError
 
+    def warm(self, truth) -> None:  # pragma: no cover - interface
+        """Run the measurement kernel once on scratch copies of the channel's state: loads (or
+        compiles) it now, not at the first sample of a realtime loop. Changes nothing."""
+        raise NotImplementedError
+
 
 class ImuChannel(Channel):
     """Specific force and body rates with white noise, turn-on bias, bias walk, LSB and saturation."""
@@ -83,6 +88,10 @@ class ImuChannel(Channel):
         v = tuple(self.out.tolist())
         return from_normal(ImuSample, t_ns=t_ns, f_D=v[:3], omega_D=v[3:])
 
+    def warm(self, truth) -> None:
+        k.imu_measure(truth.q_TB, truth.w_B, truth.a_D_T, truth.g_mps2, self.noise.z.copy(), 0, self.cfg,
+                      self.bias.copy(), np.empty(6))
+
 
 class AhrsChannel(Channel):
     """Attitude perturbed by a small random rotation, rates with white noise."""
@@ -100,6 +109,9 @@ class AhrsChannel(Channel):
         k.ahrs_measure(truth.q_TB, truth.w_B, self.noise.z, self.noise.next_row(), self.cfg, self.out)
         v = tuple(self.out.tolist())
         return from_normal(AttitudeSample, t_ns=t_ns, q_TD=v[:4], omega_D=v[4:])
+
+    def warm(self, truth) -> None:
+        k.ahrs_measure(truth.q_TB, truth.w_B, self.noise.z.copy(), 0, self.cfg, np.empty(7))
 
 
 class DgpsChannel(Channel):
@@ -125,3 +137,6 @@ class DgpsChannel(Channel):
         k.dgps_measure(truth.p_D_T, self.p_TA_T, self.noise.z, self.noise.next_row(), self.cfg, self.err, self.out)
         return from_normal(DgpsSample, t_ns=t_ns, p_TD_T=tuple(self.out.tolist()), accuracy_m=self.accuracy_m,
                            nsats=self.nsats)
+
+    def warm(self, truth) -> None:
+        k.dgps_measure(truth.p_D_T, self.p_TA_T, self.noise.z.copy(), 0, self.cfg, self.err.copy(), np.empty(3))

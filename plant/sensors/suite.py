@@ -191,6 +191,14 @@ class SensorSuite:
         """Current IMU bias (accelerometer m/s^2, gyro rad/s), body axes; None without an IMU."""
         return None if self.imu is None else (self.imu.bias[:3].copy(), self.imu.bias[3:].copy())
 
+    def warm(self, truth: SensorTruth) -> None:
+        """Load every sensor's compiled kernel now, on scratch copies of its state, so that a realtime
+        loop's first samples do not wait for numba (a cold cache compiles for ~0.8 s). Changes no
+        state and draws no random numbers: the samples that follow are the same with or without it.
+        """
+        for ch in self._channels:
+            ch.warm(truth)
+
     def step(self, t_ns: int, truth: SensorTruth) -> list[Sample]:
         """Samples delivered at ``t_ns``: due at or before it and not yet delivered, in delivery order.
 
