@@ -53,9 +53,9 @@ The GPS_RTK baseline is the vector tanker -> drogue: a = X_T (north), b = Y_T (e
 
 Time: every message carries its sample time. The microsecond fields lose less than 1 us and the
 millisecond fields (ATTITUDE_QUATERNION, GPS_RTK, HEARTBEAT) less than 1 ms, always towards the
-past (floor, so a decoded time is never later than the measurement). The plant samples on the
-1 kHz integration grid, whose times are whole milliseconds, so in practice nothing is lost; no
-nanosecond side channel is carried. Millisecond fields are uint32: 49.7 days of bench time.
+past (floor, so a decoded time is never later than the measurement). The sensors sample at
+multiples of their periods (5, 10 and 50 ms by default) and records go out at whole 10 ms, so in
+practice nothing is lost; no nanosecond side channel is carried. Millisecond fields are uint32: 49.7 days of bench time.
 
 Fin mode in HIL_ACTUATOR_CONTROLS ``mode`` (MAV_MODE_FLAG bits): PASSIVE = HIL_ENABLED (32);
 ACTIVE = HIL_ENABLED | SAFETY_ARMED | STABILIZE_ENABLED (176); FAILSAFE = HIL_ENABLED |

@@ -31,7 +31,7 @@ def suppression(on: dict, off: dict) -> float:
 def test_wake_equilibrium_is_held(ideal):
     on, off = run("wake", ideal)
     assert off["peak_deviation_m"]["radial"] < 1e-6  # the reference is the wake equilibrium
-    assert on["peak_deviation_m"]["radial"] < (0.02 if not ideal else 1e-3)  # 11 mm of sensor noise
+    assert on["peak_deviation_m"]["radial"] < (0.02 if not ideal else 1e-3)  # 10 mm of sensor noise
     assert on["failsafe_events"] == 0
 
 
@@ -39,7 +39,7 @@ def test_wake_equilibrium_is_held(ideal):
 def test_bow_wave_is_held_inside_the_capture_radius(ideal, least):
     on, off = run("bow_wave", ideal)
     assert off["peak_deviation_m"]["radial"] > 0.5  # 0.47 m outboard, 0.33 m up by contact
-    assert suppression(on, off) > least  # README: 77 % noisy, 70 % ideal
+    assert suppression(on, off) > least  # README: 78 % noisy, 70 % ideal
     assert on["within_capture_radius"] and not off["within_capture_radius"]
 
 
