@@ -5,7 +5,9 @@ It sleeps 1 ms at a time at the highest SCHED_FIFO priority (where allowed), pin
 priority nothing in the bench can keep it off its core for long, so a late wake-up means that
 CPU itself stalled (on a VM each virtual CPU is a host thread the hypervisor may pause on its
 own; or the kernel was busy): a plant deadline miss at the same moment is the machine's, not the
-loop's. Run one per CPU. It costs about 1 % of a core.
+loop's. Run one per CPU. It costs about 1 % of a core. Where SCHED_FIFO is refused (its
+``scheduling`` says so) it runs as an ordinary process, and then also counts the time the bench's
+own realtime loops keep it waiting: its stalls are an upper bound on the machine's.
 
 Runs until ``--duration`` s have passed or it gets SIGTERM/SIGINT, then prints one JSON object:
 ``scheduling``, ``wakeups``, ``stalls`` [{"start_monotonic_ns", "late_ns"}] (the first 1000),
