@@ -325,15 +325,14 @@ class ControllerProcess:
             ingest_arrived()
             if ingested[0]:
                 last_data_ns = time.monotonic_ns()
+            self._plant_heartbeats()
+            if self.plant_done:
+                return
             if time.monotonic_ns() - max(last_data_ns, self._last_plant_ns) > peer_ns:
                 self._lost(now, "no sensor data and no heartbeat")
                 return
             imu = self.side.latch.latest.get("imu")
             self._send(now, imu[0] if imu is not None else None, lateness)
-            # liveness after the command: the plant's heartbeat (1 Hz) need not delay it
-            self._plant_heartbeats()
-            if self.plant_done:
-                return
 
     # report --------------------------------------------------------------------------------------
     def report(self, wall_s: float) -> dict:

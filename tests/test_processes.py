@@ -242,6 +242,10 @@ def test_short_realtime_run_with_jitter_and_loss(tmp_path):
     assert up["sent"] == pytest.approx(640, abs=3)
     assert 0 < up["injected"]["lost"] < 0.12 * up["sent"]
     assert up["lost"] == up["injected"]["lost"] + up["injected"]["in_flight"]  # still in the delay line at the end
+    # commands: every one the controller sent reached the plant unless the injection dropped it (or
+    # it was still in the delay line when the plant stopped); none sent after the plant's end
+    assert 0 < down["injected"]["lost"] < 0.12 * down["sent"]
+    assert down["lost"] == down["injected"]["lost"] + down["injected"]["in_flight"]
     # the injected 5 +- 1 ms is the floor; loop phase and a busy machine add a few ms on top
     assert 4.5 < up["latency_ms"]["p50"] < 15 and 4.5 < down["latency_ms"]["p50"] < 15
     assert run["timing"]["plant_loop"]["lateness_ms"]["p50"] < 0.5
