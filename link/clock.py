@@ -55,8 +55,9 @@ def transport_scheduling(loop_priority: int) -> str:
     creator's policy, so Zenoh's runtime threads and the Python threads started later run above
     the loop. Why: those threads take the GIL to hand samples to Python; at SCHED_OTHER any
     ordinary process (the recorder, a test run) can preempt one while it holds the GIL, and the
-    realtime loop then waits a whole time slice for it. That gave plant deadline misses of 1-22 ms
-    that an idle canary at top priority (benchmarks/stall_canary.py) did not see. Their work is
+    realtime loop then waits a whole time slice for it: with a test suite running beside the bench,
+    plant deadline misses of 1-22 ms at moments when an idle canary at top priority
+    (benchmarks/stall_canary.py) saw no stall. Their work is
     short and event-driven, so running them above the loop costs it microseconds.
     Returns what happened, in words (``"not requested"`` for ``loop_priority`` 0).
     """

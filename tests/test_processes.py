@@ -257,7 +257,7 @@ def test_short_realtime_run_with_jitter_and_loss(tmp_path):
             # ordinary process preempts it (link.clock.transport_scheduling)
             threads = sched[f"{side}_threads"]
             assert threads and all(k.startswith("SCHED_FIFO") for k in threads), threads
-            assert sched[f"{side}_transport"] == f"SCHED_FIFO {int(sched[side].split()[1]) + 1}"
+            assert sched[f"{side}_transport"] == f"SCHED_FIFO {min(int(sched[side].split()[1]) + 1, 99)}"
         else:
             assert sched[side].startswith("refused") or sched[side].startswith("not requested")
     assert processes_left(tmp_path) == []
