@@ -93,8 +93,12 @@ class PlantSide:
         self.record_ns = int(round(1e9 / cfg.scenario.record_rate_hz))
         self.tick_ns = int(round(1e9 / cfg.design.controller_rate_hz))
         sp_ = self.sensor_params
+        # the grid on which the plant side looks at the plant (sensors, commands, watchdog); Python
+        # stops on the coarser one of records, ticks and the once-a-second drift check, and the
+        # plant records the drogue's motion at the grid points in between (one kernel call a tick)
         self.chunk_ns = math.gcd(self.record_ns, self.tick_ns,
                                  *(p.period_ns for p in (sp_.imu, sp_.ahrs, sp_.dgps)))
+        self.stop_ns = math.gcd(self.record_ns, self.tick_ns, 1_000_000_000)
         if self.chunk_ns % self.dt_ns or self.tick_ns % self.dt_ns:
             raise ValueError(f"{cfg.source}: record, controller and sensor periods must be multiples of "
                              f"integration.dt_ns = {self.dt_ns}")
@@ -153,23 +157,42 @@ class PlantSide:
 
     # stepping ----------------------------------------------------------------------------------
     def advance_to(self, t_end_ns: int) -> list[Sample]:
-        """Integrate to ``t_end_ns`` (ns); return the sensor samples delivered by then, in order."""
+        """Integrate to ``t_end_ns`` (ns); return the sensor samples delivered by then, in order.
+
+        The plant side looks at the plant at every multiple of ``chunk_ns``, at command deliveries
+        and at ``t_end_ns``: it applies the commands due, runs the watchdog, lets the sensors
+        measure and records. Where only the sensors need the plant (between multiples of
+        ``stop_ns``, no delivery, no watchdog deadline), one kernel call steps over those grid
+        points and hands their drogue motion back (:meth:`plant.plant.Plant.advance_sampled`),
+        with the very values a stop there would have seen.
+        """
         plant, dt = self.plant, self.dt_ns
         if t_end_ns % dt:
             raise ValueError(f"advance_to({t_end_ns}): not a multiple of the step {dt} ns")
-        # locals: this loop runs every chunk of every run
-        down, up, sensors, chunk_ns, record_ns, g = (self.down, self.up, self.sensors, self.chunk_ns,
-                                                     self.record_ns, self._g_mps2)
+        # locals: this loop runs every tick of every run
+        down, up, sensors, chunk_ns, stop_ns, record_ns, g = (self.down, self.up, self.sensors, self.chunk_ns,
+                                                              self.stop_ns, self.record_ns, self._g_mps2)
         while plant.t_ns < t_end_ns:
             for cmd in down.pop_due(plant.t_ns):
                 self.apply_command(cmd)
             self._watchdog()
             t = plant.t_ns
-            nxt = min((t // chunk_ns + 1) * chunk_ns, t_end_ns)
+            nxt = min((t // stop_ns + 1) * stop_ns, t_end_ns)
             due = down.next_due_ns()
             if due is not None and t < due < nxt:
                 nxt = -(-due // dt) * dt  # deliveries take effect from the first step at or after them
-            plant.advance((nxt - t) // dt)
+            if not self.failsafe:  # stop where the watchdog would fire: the first grid point past the timeout
+                fire = ((self._last_valid_ns + self.command_timeout_ns) // chunk_ns + 1) * chunk_ns
+                if t < fire < nxt:
+                    nxt = fire
+            motion = plant.advance_sampled((nxt - t) // dt, chunk_ns)
+            ts = (t // chunk_ns) * chunk_ns
+            for row in motion:  # the grid points passed on the way, in order
+                ts += chunk_ns
+                if ts >= sensors.next_due_ns:
+                    truth = SensorTruth.borrowed(row[0:3], row[3:6], row[6:10], row[10:13], g)
+                    for sample in sensors.step(ts, truth):
+                        up.push(ts, sample)
             now = plant.t_ns
             if now >= sensors.next_due_ns:
                 # the plant's own arrays, read by the sensors right here (no copies; checked)

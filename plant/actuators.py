@@ -32,6 +32,15 @@ _TWO_PI = 2.0 * math.pi
 
 
 @inline_kernel
+def _all_finite(y):
+    """True if no entry of ``y`` is NaN or infinite."""
+    for i in range(y.shape[0]):
+        if not math.isfinite(y[i]):
+            return False
+    return True
+
+
+@inline_kernel
 def _short_way(d):
     """An angle difference mapped to [-pi, pi), rad (the servo moves less than half a turn a step)."""
     return d - _TWO_PI * math.floor(d / _TWO_PI + 0.5)
@@ -84,58 +93,96 @@ def rk4_step(y, t_ns, dt_ns, quat_index, model, env, fin_coef, work, stages):
 
 @borrowing_kernel
 def plant_steps(y, t_ns, dt_ns, n_steps, quat_index, model, env, fin_coef, work, stages):
-    """``n_steps`` RK4 steps with fixed fin increments; refreshes ``work`` at the end; returns t, ns."""
+    """``n_steps`` RK4 steps with fixed fin increments; refreshes ``work`` at the end; returns t, ns.
+
+    ``work.state_finite[0]`` tells afterwards whether the state is still finite.
+    """
     for _ in range(n_steps):
         t_ns = rk4_step(y, t_ns, dt_ns, quat_index, model, env, fin_coef, work, stages)
     rhs(t_ns * 1e-9, y, stages[0], model, env, fin_coef, work)
+    work.state_finite[0] = _all_finite(y)
     return t_ns
 
 
+@inline_kernel
+def _fin_step(y, t_ns, dt_ns, dt, quat_index, model, env, fin_coef, work, act, k1, k2, k3, k4, yt):
+    """One step of :func:`advance_with_fins` (servo, fin lookup, RK4; ``dt`` = ``dt_ns`` in s,
+    ``k1``..``yt`` the rows of its ``stages``); returns t + dt, ns."""
+    h = 0.5 * dt
+    n = model.n
+    mid = act.alpha_beta_mid_rad
+    t = t_ns * 1e-9
+    if env.on[3] != 0:
+        for i in range(n):
+            for k in range(3):
+                work.P[i + 1, k] = y[3 * i + k] + h * y[3 * n + 3 * i + k]
+        work.out_of_mesh[0] += sample_steady_fields(env, t + h, work.P, work.hints)
+    f0 = act.angle_rad[0]
+    a0 = act.angle_rad[1]
+    servo_step(act.angle_rad, act.cmd_rad, dt, act.servo[0], act.servo[1], act.servo[2],
+               act.angle_rad, act.measured_rad)
+    if mid[1, 0] == mid[1, 0]:
+        alpha, beta = 2.0 * mid[0, 0] - mid[1, 0], 2.0 * mid[0, 1] - mid[1, 1]
+    elif mid[0, 0] == mid[0, 0]:  # one step of history: hold its value
+        alpha, beta = mid[0, 0], mid[0, 1]
+    else:  # none: the current state's
+        alpha, beta = work.alpha_beta[0], work.alpha_beta[1]
+    fin_coefficients(act.table, alpha, beta, f0 + 0.5 * _short_way(act.angle_rad[0] - f0),
+                     a0 + 0.5 * _short_way(act.angle_rad[1] - a0), fin_coef)
+    # RK4 (the scheme of ``rk4_step``), keeping alpha and beta of the first midpoint stage
+    rhs(t, y, k1, model, env, fin_coef, work)
+    rk4_stage_state(y, k1, h, yt)
+    rhs(t + h, yt, k2, model, env, fin_coef, work)
+    for c in range(2):
+        mid[1, c] = mid[0, c]
+        mid[0, c] = work.alpha_beta[c]
+    rk4_stage_state(y, k2, h, yt)
+    rhs(t + h, yt, k3, model, env, fin_coef, work)
+    rk4_stage_state(y, k3, dt, yt)
+    rhs(t + dt, yt, k4, model, env, fin_coef, work)
+    rk4_combine(y, k1, k2, k3, k4, dt, quat_index)
+    return t_ns + dt_ns
+
+
+#: Columns of a motion row of :func:`advance_sampling`: p_D_T, a_D_T, q_TB, w_B.
+MOTION_COLUMNS = 13
+
+
 @borrowing_kernel
-def advance_with_fins(y, t_ns, dt_ns, n_steps, quat_index, model, env, fin_coef, work, act, stages):
+def advance_with_fins(y, t_ns, dt_ns, n_steps, quat_index, model, env, fin_coef, work, act, stages,
+                      every_ns, motion):
     """``n_steps`` steps of servo update, fin lookup and one RK4 step; returns the new time, ns.
 
     Each step holds the steady fields and the fin increments at their midpoint values (module
     notes). On entry ``work.alpha_beta`` must describe the current state (the caller's refresh);
     it seeds the alpha/beta history the first two steps lack. ``work`` describes the final state
-    on return.
+    on return, and ``work.state_finite[0]`` whether it is still finite (checked here: a numpy check
+    in the caller cost ~4 us a call in the closed loop).
+
+    On the way, at every step end before the last whose time is a multiple of ``every_ns`` (ns),
+    ``work`` is refreshed for that state, exactly as a call ending there would leave it, and the
+    drogue's motion is copied into the next row of ``motion`` (K, 13; :data:`MOTION_COLUMNS`):
+    p_D_T (m), a_D_T (m/s^2), q_TB, w_B (rad/s), what :meth:`plant.plant.Plant.drogue_motion`
+    would show then. So one call does what would otherwise take several (in the closed loop a
+    call costs ~10 us of argument unboxing), to the last bit the same. ``motion`` needs a row for
+    each such time.
     """
-    dt = dt_ns * 1e-9
-    h = 0.5 * dt
     n = model.n
+    dt = dt_ns * 1e-9
     k1, k2, k3, k4, yt = stages[0], stages[1], stages[2], stages[3], stages[4]
-    mid = act.alpha_beta_mid_rad
-    for _ in range(n_steps):
-        t = t_ns * 1e-9
-        if env.on[3] != 0:
-            for i in range(n):
-                for k in range(3):
-                    work.P[i + 1, k] = y[3 * i + k] + h * y[3 * n + 3 * i + k]
-            work.out_of_mesh[0] += sample_steady_fields(env, t + h, work.P, work.hints)
-        f0 = act.angle_rad[0]
-        a0 = act.angle_rad[1]
-        servo_step(act.angle_rad, act.cmd_rad, dt, act.servo[0], act.servo[1], act.servo[2],
-                   act.angle_rad, act.measured_rad)
-        if mid[1, 0] == mid[1, 0]:
-            alpha, beta = 2.0 * mid[0, 0] - mid[1, 0], 2.0 * mid[0, 1] - mid[1, 1]
-        elif mid[0, 0] == mid[0, 0]:  # one step of history: hold its value
-            alpha, beta = mid[0, 0], mid[0, 1]
-        else:  # none: the current state's
-            alpha, beta = work.alpha_beta[0], work.alpha_beta[1]
-        fin_coefficients(act.table, alpha, beta, f0 + 0.5 * _short_way(act.angle_rad[0] - f0),
-                         a0 + 0.5 * _short_way(act.angle_rad[1] - a0), fin_coef)
-        # RK4 (the scheme of ``rk4_step``), keeping alpha and beta of the first midpoint stage
-        rhs(t, y, k1, model, env, fin_coef, work)
-        rk4_stage_state(y, k1, h, yt)
-        rhs(t + h, yt, k2, model, env, fin_coef, work)
-        for c in range(2):
-            mid[1, c] = mid[0, c]
-            mid[0, c] = work.alpha_beta[c]
-        rk4_stage_state(y, k2, h, yt)
-        rhs(t + h, yt, k3, model, env, fin_coef, work)
-        rk4_stage_state(y, k3, dt, yt)
-        rhs(t + dt, yt, k4, model, env, fin_coef, work)
-        rk4_combine(y, k1, k2, k3, k4, dt, quat_index)
-        t_ns += dt_ns
+    rows = 0
+    for s in range(n_steps):
+        t_ns = _fin_step(y, t_ns, dt_ns, dt, quat_index, model, env, fin_coef, work, act, k1, k2, k3, k4, yt)
+        if s + 1 < n_steps and t_ns % every_ns == 0:
+            rhs(t_ns * 1e-9, y, stages[0], model, env, fin_coef, work)
+            row = motion[rows]
+            for k in range(3):
+                row[k] = y[3 * n - 3 + k]
+                row[3 + k] = work.A[n, k]
+                row[10 + k] = y[6 * n + 4 + k]
+            for k in range(4):
+                row[6 + k] = y[6 * n + k]
+            rows += 1
     rhs(t_ns * 1e-9, y, stages[0], model, env, fin_coef, work)
+    work.state_finite[0] = _all_finite(y)
     return t_ns

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .actuators import FinActuators, advance_with_fins, plant_steps
+from .actuators import MOTION_COLUMNS, FinActuators, advance_with_fins, plant_steps
 from .environment import sample_steady_fields
 from .fins.table import fin_coefficients
 from .dynamics import link_length_error, rhs
@@ -72,6 +72,12 @@ class Plant:
         self._args = (model, env, self.fin_coef, self.work)
         self._quat_index = 6 * model.n
         self._advance_with_fins = advance_with_fins
+        self._motion = np.zeros((1, MOTION_COLUMNS))  # rows of advance_sampled, grown when needed
+        n = model.n
+        # views into the state and the last evaluation: valid for the plant's life (both arrays
+        # are only ever written in place)
+        self._drogue_motion = (self.y[3 * n - 3: 3 * n], self.work.A[n], self.y[6 * n: 6 * n + 4],
+                               self.y[6 * n + 4: 6 * n + 7])
         if env.on[3]:
             self.work.P[1:] = self.y[: 3 * model.n].reshape(model.n, 3)
             self.work.P[0] = model.p0_T
@@ -82,11 +88,12 @@ class Plant:
             fin_coefficients(actuators.table, self.work.alpha_beta[0], self.work.alpha_beta[1],
                              actuators.angle_rad[0], actuators.angle_rad[1], self.fin_coef)
             self._refresh()
-            advance_with_fins(self.y.copy(), self.t_ns, self.dt_ns, 0, 6 * model.n, model, env,
-                              self.fin_coef, make_work(model.n), actuators, self._stages.copy())  # compile now
+            advance_with_fins(self.y.copy(), self.t_ns, self.dt_ns, 0, 6 * model.n, model, env, self.fin_coef,
+                              make_work(model.n), actuators, self._stages.copy(), _NO_SAMPLING_NS,
+                              self._motion)  # compile now
             self._advance_with_fins = _exact_overload(
                 advance_with_fins, (self.y, self.t_ns, self.dt_ns, 1, self._quat_index, model, env, self.fin_coef,
-                                    self.work, actuators, self._stages))
+                                    self.work, actuators, self._stages, _NO_SAMPLING_NS, self._motion))
 
     def _refresh(self) -> None:
         # diagnostics in ``work`` describe the current state, not the last RK stage
@@ -106,8 +113,45 @@ class Plant:
         else:
             self.t_ns = self._advance_with_fins(self.y, self.t_ns, self.dt_ns, int(n_steps), self._quat_index,
                                                 self.model, self.env, self.fin_coef, self.work, self.actuators,
-                                                self._stages)
-        if not np.isfinite(self.y).all():
+                                                self._stages, _NO_SAMPLING_NS, self._motion)
+        self._check_finite()
+
+    def advance_sampled(self, n_steps: int, every_ns: int) -> np.ndarray:
+        """:meth:`advance`, returning the drogue's motion at the step ends on the way.
+
+        Parameters
+        ----------
+        n_steps : int
+            Steps of ``dt_ns`` to take.
+        every_ns : int
+            Sampling period, ns (> 0): the motion is taken at every step end before the last
+            whose time is a multiple of it.
+
+        Returns
+        -------
+        ndarray, shape (K, 13)
+            One row per such time, in order: p_D_T (3, m), a_D_T (3, m/s^2), q_TB (4), w_B (3,
+            rad/s), the values of :meth:`drogue_motion` at that time (the same to the last bit as
+            stopping there). A view, valid until the next call. The trajectory is that of
+            :meth:`advance`.
+        """
+        if self.actuators is None:
+            raise ValueError("advance_sampled needs the actuator path (Plant with actuators)")
+        n_steps, every_ns = int(n_steps), int(every_ns)
+        if every_ns <= 0:
+            raise ValueError(f"every_ns must be > 0, got {every_ns}")
+        t0, t_last = self.t_ns, self.t_ns + (n_steps - 1) * self.dt_ns
+        rows = max(t_last // every_ns - t0 // every_ns, 0)
+        if rows > self._motion.shape[0]:  # same dtype and layout: the compiled entry point still applies
+            self._motion = np.zeros((rows, MOTION_COLUMNS))
+        self.t_ns = self._advance_with_fins(self.y, t0, self.dt_ns, n_steps, self._quat_index, self.model,
+                                            self.env, self.fin_coef, self.work, self.actuators, self._stages,
+                                            every_ns, self._motion)
+        self._check_finite()
+        return self._motion[:rows]
+
+    def _check_finite(self) -> None:
+        if not self.work.state_finite[0]:  # the stepping kernels check the state they leave
             raise FloatingPointError(f"plant state became non-finite at t = {self.t_ns * 1e-9:.3f} s")
 
     @property
@@ -121,11 +165,9 @@ class Plant:
         """What the drogue's sensors measure: views (p_D_T (3,), a_D_T (3,), q_TB (4,), w_B (3,)).
 
         The same values as those fields of :meth:`truth`, without its copies of everything else;
-        views into the state, valid until the next :meth:`advance`.
+        views into the state and the last evaluation, which follow the plant as it advances.
         """
-        n = self.model.n
-        y = self.y
-        return y[3 * n - 3: 3 * n], self.work.A[n], y[6 * n: 6 * n + 4], y[6 * n + 4: 6 * n + 7]
+        return self._drogue_motion
 
     def truth(self) -> Truth:
         n = self.model.n
@@ -139,6 +181,10 @@ class Plant:
             fin_rad=(self.actuators.angle_rad.copy() if self.actuators is not None else np.zeros(2)),
             fin_coef=self.fin_coef.copy(),
         )
+
+
+# ``every_ns`` of a call that samples nothing on the way (no step ends at a multiple of it)
+_NO_SAMPLING_NS = 1 << 62
 
 
 def _exact_overload(dispatcher, args: tuple):
