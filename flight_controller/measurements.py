@@ -13,6 +13,8 @@ import math
 import numba
 import numpy as np
 
+from link.samples import AttitudeSample, DgpsSample, ImuSample
+
 
 def euler_pitch_yaw(q) -> tuple[float, float]:
     """Pitch and yaw (rad) of a unit quaternion (w, x, y, z), 3-2-1 convention."""
@@ -23,26 +25,30 @@ def euler_pitch_yaw(q) -> tuple[float, float]:
 
 
 class MeasurementLatch:
-    """Keeps the newest sample of each group, converted to the group's vector."""
+    """Keeps the newest sample of each group, converted to the group's vector.
+
+    ``latest`` maps a group name to ``(sample_ns, vector)``, the vector a tuple of floats (the
+    laws take any sequence and convert it once, in their sensor-driver step).
+    """
 
     def __init__(self):
-        self.latest: dict[str, tuple[int, np.ndarray]] = {}
+        self.latest: dict[str, tuple[int, tuple[float, ...]]] = {}
 
     def add(self, sample) -> None:
-        kind = type(sample).__name__
-        if kind == "DgpsSample":
-            self._put("dgps", sample.t_ns, (sample.p_TD_T[1], sample.p_TD_T[2]))
-        elif kind == "AttitudeSample":
-            self._put("att", sample.t_ns, euler_pitch_yaw(sample.q_TD))
-        elif kind == "ImuSample":
+        kind = type(sample)
+        if kind is ImuSample:
             self._put("imu", sample.t_ns, (sample.omega_D[2], sample.omega_D[1]))
+        elif kind is AttitudeSample:
+            self._put("att", sample.t_ns, euler_pitch_yaw(sample.q_TD))
+        elif kind is DgpsSample:
+            self._put("dgps", sample.t_ns, (sample.p_TD_T[1], sample.p_TD_T[2]))
 
-    def _put(self, group: str, t_ns: int, values) -> None:
+    def _put(self, group: str, t_ns: int, values: tuple[float, ...]) -> None:
         old = self.latest.get(group)
         if old is None or t_ns >= old[0]:
-            self.latest[group] = (int(t_ns), np.asarray(values, dtype=float))
+            self.latest[group] = (t_ns, values)
 
-    def snapshot(self) -> dict[str, tuple[int, np.ndarray]]:
+    def snapshot(self) -> dict[str, tuple[int, tuple[float, ...]]]:
         return dict(self.latest)
 
 

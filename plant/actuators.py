@@ -28,6 +28,13 @@ from .fins.table import FinTableArrays, fin_coefficients
 from .integrator import rk4_combine, rk4_stage_state
 from .jit import borrowing_kernel, inline_kernel
 
+# The right-hand side inlined at the numba-IR level, for the one call site in the stepping loop of
+# :func:`advance_with_fins`. Called instead, each stage passed its ~90 arrays by value through the
+# stack, and whether LLVM inlined the call depended on unrelated edits: one more array in ``Work``
+# cost every step 10-20 %. Measured (``benchmarks/plant_disturbed.py``): combined 168-185x -> 192-198x,
+# freestream 270-305x -> 333x.
+_rhs_inline = inline_kernel(rhs.py_func)
+
 _TWO_PI = 2.0 * math.pi
 
 
@@ -93,71 +100,46 @@ def rk4_step(y, t_ns, dt_ns, quat_index, model, env, fin_coef, work, stages):
 
 @borrowing_kernel
 def plant_steps(y, t_ns, dt_ns, n_steps, quat_index, model, env, fin_coef, work, stages):
-    """``n_steps`` RK4 steps with fixed fin increments; refreshes ``work`` at the end; returns t, ns.
-
-    ``work.state_finite[0]`` tells afterwards whether the state is still finite.
-    """
+    """``n_steps`` RK4 steps with fixed fin increments; refreshes ``work`` at the end; returns t, ns
+    (-1 if the state is no longer finite)."""
     for _ in range(n_steps):
         t_ns = rk4_step(y, t_ns, dt_ns, quat_index, model, env, fin_coef, work, stages)
     rhs(t_ns * 1e-9, y, stages[0], model, env, fin_coef, work)
-    work.state_finite[0] = _all_finite(y)
-    return t_ns
+    return t_ns if _all_finite(y) else -1
 
 
-@inline_kernel
-def _fin_step(y, t_ns, dt_ns, dt, quat_index, model, env, fin_coef, work, act, k1, k2, k3, k4, yt):
-    """One step of :func:`advance_with_fins` (servo, fin lookup, RK4; ``dt`` = ``dt_ns`` in s,
-    ``k1``..``yt`` the rows of its ``stages``); returns t + dt, ns."""
-    h = 0.5 * dt
+@borrowing_kernel
+def _sample_motion(t_ns, y, model, env, fin_coef, work, stages, row):
+    """Refresh ``work`` for the state ``y`` at ``t_ns`` and copy the drogue's motion into ``row`` (13,).
+
+    A call of its own (once per grid point, not per stage), so that the stepping loop keeps a single
+    inlined copy of the right-hand side.
+    """
     n = model.n
-    mid = act.alpha_beta_mid_rad
-    t = t_ns * 1e-9
-    if env.on[3] != 0:
-        for i in range(n):
-            for k in range(3):
-                work.P[i + 1, k] = y[3 * i + k] + h * y[3 * n + 3 * i + k]
-        work.out_of_mesh[0] += sample_steady_fields(env, t + h, work.P, work.hints)
-    f0 = act.angle_rad[0]
-    a0 = act.angle_rad[1]
-    servo_step(act.angle_rad, act.cmd_rad, dt, act.servo[0], act.servo[1], act.servo[2],
-               act.angle_rad, act.measured_rad)
-    if mid[1, 0] == mid[1, 0]:
-        alpha, beta = 2.0 * mid[0, 0] - mid[1, 0], 2.0 * mid[0, 1] - mid[1, 1]
-    elif mid[0, 0] == mid[0, 0]:  # one step of history: hold its value
-        alpha, beta = mid[0, 0], mid[0, 1]
-    else:  # none: the current state's
-        alpha, beta = work.alpha_beta[0], work.alpha_beta[1]
-    fin_coefficients(act.table, alpha, beta, f0 + 0.5 * _short_way(act.angle_rad[0] - f0),
-                     a0 + 0.5 * _short_way(act.angle_rad[1] - a0), fin_coef)
-    # RK4 (the scheme of ``rk4_step``), keeping alpha and beta of the first midpoint stage
-    rhs(t, y, k1, model, env, fin_coef, work)
-    rk4_stage_state(y, k1, h, yt)
-    rhs(t + h, yt, k2, model, env, fin_coef, work)
-    for c in range(2):
-        mid[1, c] = mid[0, c]
-        mid[0, c] = work.alpha_beta[c]
-    rk4_stage_state(y, k2, h, yt)
-    rhs(t + h, yt, k3, model, env, fin_coef, work)
-    rk4_stage_state(y, k3, dt, yt)
-    rhs(t + dt, yt, k4, model, env, fin_coef, work)
-    rk4_combine(y, k1, k2, k3, k4, dt, quat_index)
-    return t_ns + dt_ns
+    rhs(t_ns * 1e-9, y, stages[0], model, env, fin_coef, work)
+    for k in range(3):
+        row[k] = y[3 * n - 3 + k]
+        row[3 + k] = work.A[n, k]
+        row[10 + k] = y[6 * n + 4 + k]
+    for k in range(4):
+        row[6 + k] = y[6 * n + k]
 
 
-#: Columns of a motion row of :func:`advance_sampling`: p_D_T, a_D_T, q_TB, w_B.
+#: Columns of a motion row of :func:`advance_with_fins`: p_D_T, a_D_T, q_TB, w_B.
 MOTION_COLUMNS = 13
 
 
 @borrowing_kernel
 def advance_with_fins(y, t_ns, dt_ns, n_steps, quat_index, model, env, fin_coef, work, act, stages,
                       every_ns, motion):
-    """``n_steps`` steps of servo update, fin lookup and one RK4 step; returns the new time, ns.
+    """``n_steps`` steps of servo update, fin lookup and one RK4 step; returns the new time, ns, or
+    -1 if the state is no longer finite (checked here: a numpy check in the caller cost ~4 us a
+    call in the closed loop).
 
     Each step holds the steady fields and the fin increments at their midpoint values (module
     notes). On entry ``work.alpha_beta`` must describe the current state (the caller's refresh);
     it seeds the alpha/beta history the first two steps lack. ``work`` describes the final state
-    on return, and ``work.state_finite[0]`` whether it is still finite (checked here: a numpy check
-    in the caller cost ~4 us a call in the closed loop).
+    on return.
 
     On the way, at every step end before the last whose time is a multiple of ``every_ns`` (ns),
     ``work`` is refreshed for that state, exactly as a call ending there would leave it, and the
@@ -167,22 +149,55 @@ def advance_with_fins(y, t_ns, dt_ns, n_steps, quat_index, model, env, fin_coef,
     call costs ~10 us of argument unboxing), to the last bit the same. ``motion`` needs a row for
     each such time.
     """
-    n = model.n
     dt = dt_ns * 1e-9
+    h = 0.5 * dt
+    n = model.n
     k1, k2, k3, k4, yt = stages[0], stages[1], stages[2], stages[3], stages[4]
+    mid = act.alpha_beta_mid_rad
     rows = 0
     for s in range(n_steps):
-        t_ns = _fin_step(y, t_ns, dt_ns, dt, quat_index, model, env, fin_coef, work, act, k1, k2, k3, k4, yt)
+        t = t_ns * 1e-9
+        if env.on[3] != 0:
+            for i in range(n):
+                for k in range(3):
+                    work.P[i + 1, k] = y[3 * i + k] + h * y[3 * n + 3 * i + k]
+            work.out_of_mesh[0] += sample_steady_fields(env, t + h, work.P, work.hints)
+        f0 = act.angle_rad[0]
+        a0 = act.angle_rad[1]
+        servo_step(act.angle_rad, act.cmd_rad, dt, act.servo[0], act.servo[1], act.servo[2],
+                   act.angle_rad, act.measured_rad)
+        if mid[1, 0] == mid[1, 0]:
+            alpha, beta = 2.0 * mid[0, 0] - mid[1, 0], 2.0 * mid[0, 1] - mid[1, 1]
+        elif mid[0, 0] == mid[0, 0]:  # one step of history: hold its value
+            alpha, beta = mid[0, 0], mid[0, 1]
+        else:  # none: the current state's
+            alpha, beta = work.alpha_beta[0], work.alpha_beta[1]
+        fin_coefficients(act.table, alpha, beta, f0 + 0.5 * _short_way(act.angle_rad[0] - f0),
+                         a0 + 0.5 * _short_way(act.angle_rad[1] - a0), fin_coef)
+        # RK4 (the scheme of ``rk4_step``), keeping alpha and beta of the first midpoint stage. The
+        # stages loop around one inlined right-hand side (see ``_rhs_inline``; inlined at all four
+        # sites the kernel took two minutes to compile).
+        for stage in range(4):
+            if stage == 0:
+                t_stage, y_stage = t, y
+            elif stage == 3:
+                t_stage, y_stage = t + dt, yt
+            else:
+                t_stage, y_stage = t + h, yt
+            _rhs_inline(t_stage, y_stage, stages[stage], model, env, fin_coef, work)
+            if stage == 0:
+                rk4_stage_state(y, k1, h, yt)
+            elif stage == 1:
+                for c in range(2):
+                    mid[1, c] = mid[0, c]
+                    mid[0, c] = work.alpha_beta[c]
+                rk4_stage_state(y, k2, h, yt)
+            elif stage == 2:
+                rk4_stage_state(y, k3, dt, yt)
+        rk4_combine(y, k1, k2, k3, k4, dt, quat_index)
+        t_ns += dt_ns
         if s + 1 < n_steps and t_ns % every_ns == 0:
-            rhs(t_ns * 1e-9, y, stages[0], model, env, fin_coef, work)
-            row = motion[rows]
-            for k in range(3):
-                row[k] = y[3 * n - 3 + k]
-                row[3 + k] = work.A[n, k]
-                row[10 + k] = y[6 * n + 4 + k]
-            for k in range(4):
-                row[6 + k] = y[6 * n + k]
+            _sample_motion(t_ns, y, model, env, fin_coef, work, stages, motion[rows])
             rows += 1
     rhs(t_ns * 1e-9, y, stages[0], model, env, fin_coef, work)
-    work.state_finite[0] = _all_finite(y)
-    return t_ns
+    return t_ns if _all_finite(y) else -1

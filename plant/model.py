@@ -66,7 +66,6 @@ class Work(NamedTuple):
     v_rel_T: np.ndarray  # (3,) air relative to drogue
     hints: np.ndarray  # (2, n+1) int64, warm-start cells of the wake and bow-wave lookups
     out_of_mesh: np.ndarray  # (1,) int64, lookups that fell outside a mesh (cumulative)
-    state_finite: np.ndarray  # (1,) bool, every entry of the state finite after the last stepping call
 
 
 def state_size(n: int) -> int:
@@ -80,7 +79,6 @@ def make_work(n: int) -> Work:
         D=z((n, 3)), F=z((n + 1, 3)), A=z((n + 1, 3)), tension=z(n), sub=z(n), diag=z(n), sup=z(n),
         rhs=z(n), C_TB=z((3, 3)), F_aero_T=z(3), M_aero_B=z(3), alpha_beta=z(2), v_rel_T=z(3),
         hints=np.full((2, n + 1), -1, dtype=np.int64), out_of_mesh=np.zeros(1, dtype=np.int64),
-        state_finite=np.ones(1, dtype=np.bool_),
     )
 
 

@@ -108,13 +108,13 @@ class Plant:
         if self.actuators is None:
             if self.env.on[3]:
                 raise ValueError("steady fields held per step need the actuator path (Plant with actuators)")
-            self.t_ns = plant_steps(self.y, self.t_ns, self.dt_ns, int(n_steps), 6 * self.model.n,
-                                    self.model, self.env, self.fin_coef, self.work, self._stages)
+            t_ns = plant_steps(self.y, self.t_ns, self.dt_ns, int(n_steps), 6 * self.model.n,
+                               self.model, self.env, self.fin_coef, self.work, self._stages)
         else:
-            self.t_ns = self._advance_with_fins(self.y, self.t_ns, self.dt_ns, int(n_steps), self._quat_index,
-                                                self.model, self.env, self.fin_coef, self.work, self.actuators,
-                                                self._stages, _NO_SAMPLING_NS, self._motion)
-        self._check_finite()
+            t_ns = self._advance_with_fins(self.y, self.t_ns, self.dt_ns, int(n_steps), self._quat_index,
+                                           self.model, self.env, self.fin_coef, self.work, self.actuators,
+                                           self._stages, _NO_SAMPLING_NS, self._motion)
+        self._moved_to(t_ns, int(n_steps))
 
     def advance_sampled(self, n_steps: int, every_ns: int) -> np.ndarray:
         """:meth:`advance`, returning the drogue's motion at the step ends on the way.
@@ -144,15 +144,20 @@ class Plant:
         rows = max(t_last // every_ns - t0 // every_ns, 0)
         if rows > self._motion.shape[0]:  # same dtype and layout: the compiled entry point still applies
             self._motion = np.zeros((rows, MOTION_COLUMNS))
-        self.t_ns = self._advance_with_fins(self.y, t0, self.dt_ns, n_steps, self._quat_index, self.model,
-                                            self.env, self.fin_coef, self.work, self.actuators, self._stages,
-                                            every_ns, self._motion)
-        self._check_finite()
+        t_ns = self._advance_with_fins(self.y, t0, self.dt_ns, n_steps, self._quat_index, self.model,
+                                       self.env, self.fin_coef, self.work, self.actuators, self._stages,
+                                       every_ns, self._motion)
+        self._moved_to(t_ns, n_steps)
         return self._motion[:rows]
 
-    def _check_finite(self) -> None:
-        if not self.work.state_finite[0]:  # the stepping kernels check the state they leave
+    def _moved_to(self, t_ns: int, n_steps: int) -> None:
+        """Take the stepping kernel's result: the new time, or -1 for a state no longer finite (the
+        kernels check the state they leave; a flag in ``work`` instead slowed every step by ~10 %:
+        one more array in the tuple the right-hand side takes changed how LLVM compiled the loop)."""
+        if t_ns < 0:
+            self.t_ns += n_steps * self.dt_ns
             raise FloatingPointError(f"plant state became non-finite at t = {self.t_ns * 1e-9:.3f} s")
+        self.t_ns = t_ns
 
     @property
     def out_of_mesh_lookups(self) -> int:
