@@ -87,13 +87,18 @@ def rk4_step(y, t_ns, dt_ns, quat_index, model, env, fin_coef, work, stages):
     k1, k2, k3, k4, yt = stages[0], stages[1], stages[2], stages[3], stages[4]
     dt = dt_ns * 1e-9
     t = t_ns * 1e-9
-    rhs(t, y, k1, model, env, fin_coef, work)
-    rk4_stage_state(y, k1, 0.5 * dt, yt)
-    rhs(t + 0.5 * dt, yt, k2, model, env, fin_coef, work)
-    rk4_stage_state(y, k2, 0.5 * dt, yt)
-    rhs(t + 0.5 * dt, yt, k3, model, env, fin_coef, work)
-    rk4_stage_state(y, k3, dt, yt)
-    rhs(t + dt, yt, k4, model, env, fin_coef, work)
+    for stage in range(4):  # one inlined right-hand side (see ``_rhs_inline``)
+        if stage == 0:
+            t_stage, y_stage = t, y
+        elif stage == 3:
+            t_stage, y_stage = t + dt, yt
+        else:
+            t_stage, y_stage = t + 0.5 * dt, yt
+        _rhs_inline(t_stage, y_stage, stages[stage], model, env, fin_coef, work)
+        if stage < 2:
+            rk4_stage_state(y, stages[stage], 0.5 * dt, yt)
+        elif stage == 2:
+            rk4_stage_state(y, k3, dt, yt)
     rk4_combine(y, k1, k2, k3, k4, dt, quat_index)
     return t_ns + dt_ns
 
