@@ -1,4 +1,4 @@
-"""The simulated plant as a component: state, time, one entry point to advance it, truth outputs.
+"""The simulated plant as a component: state, time, the calls that advance it, truth outputs.
 
 Inputs: fin shaft commands (with actuators) or fixed fin-increment coefficients (without).
 Outputs: :class:`Truth`, sampled after any step. State: the ``plant.model`` vector, the shaft
@@ -152,8 +152,9 @@ class Plant:
 
     def _moved_to(self, t_ns: int, n_steps: int) -> None:
         """Take the stepping kernel's result: the new time, or -1 for a state no longer finite (the
-        kernels check the state they leave; a flag in ``work`` instead slowed every step by ~10 %:
-        one more array in the tuple the right-hand side takes changed how LLVM compiled the loop)."""
+        kernels check the state they leave; a flag in ``work`` instead slowed every step by 10-20 %
+        while the right-hand side was still a call: one more array in the tuple it takes changed
+        how LLVM compiled the loop)."""
         if t_ns < 0:
             self.t_ns += n_steps * self.dt_ns
             raise FloatingPointError(f"plant state became non-finite at t = {self.t_ns * 1e-9:.3f} s")
