@@ -11,7 +11,7 @@ STAMP := $(VENV)/.installed-stamp
 export OPENBLAS_NUM_THREADS := 1
 export MPLBACKEND := Agg
 
-.PHONY: run sweep test test-slow bench clean-cache clean
+.PHONY: run sweep validate test test-slow test-realtime test-stress bench clean-cache clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -23,14 +23,29 @@ $(STAMP): pyproject.toml
 run: $(STAMP)
 	$(BIN)/drogue-hil run
 
+# The validation figures of the paper and physics profiles (README, Validation), to docs/validation/.
+validate: $(STAMP)
+	$(BIN)/drogue-hil validate --out docs/validation
+
 sweep: $(STAMP)
 	$(BIN)/drogue-hil equilibrium --config configs/validation_ro2010.toml --sweep --plot runs/equilibrium_sweep.png
 
+# Two workers, one test file each at a time (module fixtures built once); see README "What make test checks".
 test: $(STAMP)
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n 2 --dist loadfile
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -m slow
+
+# Wall-clock assertions (latency, jitter, deadlines, scheduling): they depend on how busy the
+# machine is, so they are kept out of `make test`.
+test-realtime: $(STAMP)
+	$(BIN)/python -m pytest -m realtime
+
+# The default suite 3 times back to back while two busy processes load both cores (started and
+# stopped here): the determinism check of the suite CI runs.
+test-stress: $(STAMP)
+	tools/test-stress.sh 3
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/plant_step.py --json
@@ -42,6 +57,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/link.py --json
 	$(BIN)/python benchmarks/telemetry.py --json
 	$(BIN)/python benchmarks/point_location.py --json --skip-big
+	$(BIN)/python benchmarks/campaign.py --json
 
 # numba's cache does not notice edits in functions called across modules.
 clean-cache:

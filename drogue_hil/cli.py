@@ -6,6 +6,7 @@ import argparse
 import sys
 
 from .commands import (
+    campaign,
     controller,
     design,
     equilibrium,
@@ -13,11 +14,12 @@ from .commands import (
     plant,
     run,
     simulate,
+    validate,
 )
 from .output import emit_json
 from .schema import ConfigError
 
-COMMANDS = (run, simulate, equilibrium, design, plant, controller, latency_sweep)
+COMMANDS = (run, simulate, equilibrium, design, plant, controller, latency_sweep, campaign, validate)
 
 
 # Subcommands whose parser lives with their component: `drogue-hil NAME ARGS` is `main(ARGS)` there.

@@ -7,6 +7,7 @@ Every key carries its unit in its name or in its declaration; ``drogue-hil confi
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -153,6 +154,12 @@ class Turbulence:
     scale_lengths: str = param("mil-f-8785c", choices=("mil-f-8785c", "mil-hdbk-1797"),
                                doc="scale-length convention")
     dt_s: float = param(0.005, unit="s", min=1e-4, max=1.0, doc="gust track sampling step")
+    scope: str = param("hose_and_drogue", choices=("hose_and_drogue", "drogue"),
+                       doc="where the gust acts: every hose node and the drogue (a frozen field), or the "
+                           "drogue's aerodynamics only, the hose in the mean flow (docs/parameters.md)")
+    filter: str = param("dryden", choices=("dryden", "paper_eq25"),
+                        doc="shaping-filter normalisation: 'dryden' has the variance of eq. 22-24, "
+                            "'paper_eq25' the paper's printed filter with its 1/sqrt(pi) (variance sigma^2/pi)")
 
 
 @dataclass(frozen=True)
@@ -163,6 +170,29 @@ class Fins:
     encoder_bits: int = param(12, min=4, max=24, doc="shaft encoder resolution")
     trim_relative_deg: float = param(90.0, unit="deg", min=1.0, max=179.0,
                                      doc="design trim: aft minus forward ring angle, resultant vertical")
+    force_scale: float = param(1.0, unit="-", min=0.0, max=20.0,
+                               doc="scales the table's control-force increments (each pair's coefficients "
+                                   "minus their mean over the ring angle), not the delta-independent part "
+                                   "(the fins' share of the drogue's alpha/beta derivatives and drag)")
+    # The synthetic fin model (plant.fins.model) that generated `table`; the table's JSON sidecar
+    # must agree (checked on load). Sources in docs/parameters.md.
+    incidence_deg: float = param(15.0, unit="deg", min=-45.0, max=45.0,
+                                 doc="built-in plate incidence i0 (paper silent)")
+    vortex_lift: bool = param(False, doc="Polhamus suction analogy: lift K_p sin cos^2 + side-edge vortex "
+                                         "lift K_v sin^2 cos (Polhamus NASA TN D-3767; Lamar TN D-7921)")
+    vortex_kv: float = param(3.141592653589793, unit="-", min=0.0, max=10.0,
+                             doc="side-edge vortex-lift factor K_v (Lamar: pi in the slender limit)")
+    body_interference: bool = param(False, doc="slender-body wing-body interference, NACA Report 1307: "
+                                               "incidence lift x K_W(B), crossflow lift x (1 + a/s)^2")
+    body_radius_forward_m: float = param(0.1, unit="m", min=0.0, max=1.0, doc="shell radius a at the forward pair")
+    body_radius_aft_m: float = param(0.1, unit="m", min=0.0, max=1.0, doc="shell radius a at the aft pair")
+    q_ratio_forward: float = param(1.0, unit="-", min=0.1, max=1.5,
+                                   doc="local over freestream dynamic pressure at the forward pair (canopy blockage)")
+    q_ratio_aft: float = param(1.0, unit="-", min=0.1, max=1.5,
+                               doc="local over freestream dynamic pressure at the aft pair, nearer the canopy")
+    cn_max: float | None = param(None, unit="-", min=0.1, max=5.0,
+                                 doc="stall cap on each plate's own lift coefficient (local q; the lift it carries "
+                                     "over onto the body is not capped); omit for none")
 
 
 @dataclass(frozen=True)
@@ -189,6 +219,37 @@ class Design:
                                                doc="allocation: largest |aft - forward| ring angle (rank is lost at 180)")
     controller_rate_hz: float = param(100.0, unit="Hz", min=10.0, max=1000.0, doc="control loop rate")
     gains_file: str = param("gains/stabilization.toml", doc="gains file written by design, read by the controller")
+    input: str = param("ring_angle", choices=("ring_angle", "force"),
+                       doc="LQR input: the two ring angles (trim at fins.trim_relative_deg), or the fin force at the "
+                           "drogue (trim at the rings' opposition, polar allocation; drogue_hil.design.design_force)")
+    bryson_position_m: float = param(0.1, unit="m", min=1e-4, max=10.0,
+                                     doc="force design: Bryson's largest acceptable position error (Q = 1/this^2 on y, z)")
+    bryson_force_n: float = param(130.0, unit="N", min=0.0, max=1e5,
+                                  doc="force design: Bryson's largest force (R = 1/this^2; about the Fig. 10 plates' "
+                                      "authority, kept fixed so that stronger fins only widen the saturation); "
+                                      "0 = the two pairs' sum at the configured fins")
+    disturbance_states: bool = param(True, doc="force design: two Gauss-Markov states for an unknown force at the "
+                                                "drogue, estimated and cancelled (feedforward)")
+    disturbance_tau_s: float = param(0.0, unit="s", min=0.0, max=1000.0,
+                                     doc="force design: correlation time of the disturbance states; 0 = L/V of the "
+                                         "MIL-F-8785C scale length at the flight condition")
+    disturbance_sigma_n: float = param(40.0, unit="N", min=0.0, max=1e5,
+                                       doc="force design: rms of the disturbance force the observer expects")
+    disturbance_feedforward: float = param(1.0, min=0.0, max=2.0,
+                                           doc="force design: fraction of the estimated disturbance force cancelled")
+    force_trim_relative_deg: float = param(180.0, unit="deg", min=90.0, max=180.0,
+                                           doc="force design: trim's aft minus forward ring angle (180: the "
+                                               "rings opposed, least net force; less: a bias away from the "
+                                               "pairs' dead zone at zero force, resultant vertical)")
+    force_average_roll: bool = param(False, doc="force design: design on the mean of the plant at trim and with both "
+                                                 "rings a quarter turn on (the opposed plates' stiffness turns with them)")
+    allocation_hysteresis_n: float = param(6.0, unit="N", min=0.0, max=1000.0,
+                                           doc="force design: below this request the forward ring holds and the aft "
+                                               "ring adds the nearest force (at least allocation_hysteresis_hole x the "
+                                               "pairs' difference)")
+    allocation_hysteresis_hole: float = param(1.25, min=1.0, max=3.0,
+                                              doc="force design: the hold rule's reach in units of the pairs' "
+                                                  "difference 1 - rho (the hole no configuration reaches)")
 
 
 @dataclass(frozen=True)
@@ -239,6 +300,8 @@ class Config:
     sensors: SensorParams = section(SensorParams)
     link: Link = section(Link)
     source: str = param("<defaults>", doc="file the configuration was read from")
+    profile: str = param("", doc="profile overlay applied (configs/profiles/<name>.toml); '' = none")
+    overrides: tuple[str, ...] = param([], doc="--set KEY=VALUE overrides applied, in order")
 
 
 def _load_raw(path: Path, seen: tuple[Path, ...] = ()) -> dict:
@@ -257,19 +320,125 @@ def _load_raw(path: Path, seen: tuple[Path, ...] = ()) -> dict:
     return deep_merge(_load_raw(base_path, seen + (path,)), raw)
 
 
-def load_config(path: str | Path) -> Config:
-    """Load and validate a configuration file.
+PROFILE_DIR = CONFIG_DIR / "profiles"
+_RESERVED = ("source", "profile", "overrides")
+
+
+def known_profiles() -> list[str]:
+    """Names of the profile overlays under ``configs/profiles/``."""
+    return sorted(p.stem for p in PROFILE_DIR.glob("*.toml"))
+
+
+def resolve_profile_path(name_or_path: str) -> Path:
+    """A profile overlay: a name under ``configs/profiles/`` or a TOML path."""
+    p = Path(name_or_path)
+    if p.suffix == ".toml" and p.exists():
+        return p
+    cand = PROFILE_DIR / f"{name_or_path}.toml"
+    if cand.exists():
+        return cand
+    raise ConfigError("--profile", "", f"no such profile {name_or_path!r} (known: {', '.join(known_profiles())})")
+
+
+def parse_override(text: str) -> tuple[list[str], object]:
+    """``"section.key=value"`` into (dotted key parts, value); the value in TOML syntax, or a bare string.
 
     Raises
     ------
     ConfigError
-        Naming the file, the key and the problem.
+        Naming ``--set`` and the text when it has no ``=`` or no key.
+    """
+    import tomllib
+
+    key, sep, value = text.partition("=")
+    key, value = key.strip(), value.strip()
+    if not sep or not key or any(not part for part in key.split(".")):
+        raise ConfigError("--set", text, "expected KEY=VALUE with a dotted config key, e.g. turbulence.intensity=light")
+    try:
+        parsed = tomllib.loads(f"v = {value}")["v"]
+    except tomllib.TOMLDecodeError:
+        parsed = value  # a bare word: a string
+    return key.split("."), parsed
+
+
+def _check_override_key(parts: list[str], text: str) -> None:
+    """Refuse a dotted key that names no parameter of :class:`Config` (free-form dict params excepted)."""
+    import typing
+
+    cls = Config
+    for i, part in enumerate(parts):
+        fields = {f.name: f for f in dataclasses.fields(cls)}
+        if part not in fields or part in _RESERVED:
+            known = ", ".join(sorted(k for k in fields if k not in _RESERVED))
+            raise ConfigError("--set", ".".join(parts[:i + 1]), f"unknown key in {text!r} (known keys here: {known})")
+        if fields[part].metadata.get("section"):
+            cls = typing.get_type_hints(cls)[part]
+            if i == len(parts) - 1:
+                raise ConfigError("--set", ".".join(parts), f"{text!r} names a whole section, not a key")
+            continue
+        if i != len(parts) - 1 and typing.get_type_hints(cls)[part] is not dict:
+            raise ConfigError("--set", ".".join(parts), f"{'.'.join(parts[:i + 1])} is a value, not a table")
+        return
+
+
+def apply_overrides(raw: dict, overrides) -> dict:
+    """``raw`` with each ``"section.key=value"`` of ``overrides`` set (later ones win)."""
+    for text in overrides:
+        parts, value = parse_override(text)
+        _check_override_key(parts, text)
+        table: dict = value
+        for part in reversed(parts):
+            table = {part: table}
+        raw = deep_merge(raw, table)
+    return raw
+
+
+def load_config(path: str | Path, *, profile: str | None = None, overrides=()) -> Config:
+    """Load and validate a configuration file, then a profile overlay, then ``--set`` overrides.
+
+    Parameters
+    ----------
+    path : str or Path
+        The scenario or configuration file (its ``base`` chain is merged first).
+    profile : str, optional
+        A profile name under ``configs/profiles/`` (or a TOML path) merged key by key over the file.
+    overrides : sequence of str
+        ``"section.key=value"`` settings applied last (values in TOML syntax; bare words are strings).
+
+    Raises
+    ------
+    ConfigError
+        Naming the file (or ``--set``/``--profile``), the key and the problem.
     """
     path = Path(path)
     raw = _load_raw(path)
-    if "source" in raw:
-        raise ConfigError(path, "source", "reserved key")
-    raw["source"] = str(path)
+    for reserved in ("source", "profile", "overrides"):
+        if reserved in raw:
+            raise ConfigError(path, reserved, "reserved key")
+    source = str(path)
+    if profile:
+        ppath = resolve_profile_path(profile)
+        overlay = _load_raw(ppath)
+        for reserved in ("source", "profile", "overrides", "meta"):
+            if reserved in overlay:
+                raise ConfigError(ppath, reserved, "a profile may not set this table")
+        try:
+            build(Config, deep_merge(overlay, {}), ppath)  # the overlay's own keys, named by its file
+        except ConfigError as exc:
+            if "missing required" not in exc.problem:
+                raise
+        raw = deep_merge(raw, overlay)
+        raw["profile"] = ppath.stem
+    overrides = list(overrides)
+    if overrides:
+        raw = apply_overrides(raw, overrides)
+        try:
+            build(Config, apply_overrides({}, overrides), "--set")
+        except ConfigError as exc:
+            if "missing required" not in exc.problem:
+                raise
+        raw["overrides"] = overrides
+    raw["source"] = source
     cfg = build(Config, raw, path)
     # Check the flight condition is computable here so nothing starts half-configured.
     try:

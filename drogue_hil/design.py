@@ -16,6 +16,13 @@ file this writes.
 5. Check the reduced-order controller on the *full* linear model: closed-loop spectral radius
    (a reduced model can miss a mode the controller then excites: spillover) and the gain, phase
    and delay margins of the observer-based loop broken at each fin input, the other loop closed.
+
+With ``design.input = "force"`` (:func:`design_force`) the same steps run in force units: the
+trim is the rings' opposition (zero-bias: the net fin force is the pairs' difference, a few N),
+the LQR's input is the fin force at the drogue (normalized by the forward pair's force; the law's
+polar allocation, :class:`flight_controller.allocation.PolarAllocation`, turns a request into
+ring angles), Bryson weights, and optional disturbance states for an unknown force at the drogue.
+:func:`design` is a function of the configuration alone, callable per campaign grid point.
 """
 
 from __future__ import annotations
@@ -27,7 +34,7 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
-from flight_controller.allocation import Allocation
+from flight_controller.allocation import Allocation, PolarAllocation
 from flight_controller.gains import Gains, GroupSpec, dumps
 from plant.drogue import dcm_from_quat, quat_to_euler
 from plant.dynamics import rhs
@@ -65,17 +72,36 @@ def fin_function(tab):
 
 
 def load_fin_table(cfg: Config):
-    return FinTable.load(config_relative(cfg.fins.table))
+    """The configuration's fin table, checked against its fin model, ``fins.force_scale`` applied."""
+    from .fins_config import load_config_fin_table
+
+    return load_config_fin_table(cfg)
 
 
 def trim_angles(cfg: Config) -> tuple[float, float]:
-    """Trim ring angles (delta_f, delta_a), rad: vertical resultant at alpha = beta = 0."""
-    return vertical_trim(FinModelParams(), math.radians(cfg.fins.trim_relative_deg))
+    """Trim ring angles (delta_f, delta_a), rad: vertical resultant at alpha = beta = 0.
+
+    The force-unit design (``design.input = "force"``) trims at the rings' opposition
+    (Delta = 180 deg): the net fin force is then the smallest the pairs can make (their
+    difference, a few N), so the reachable force disc is centred on the operating point.
+    """
+    relative = (math.radians(cfg.design.force_trim_relative_deg) if cfg.design.input == "force"
+                else math.radians(cfg.fins.trim_relative_deg))
+    from .fins_config import fin_model_params  # the model behind cfg.fins.table (defaults: FinModelParams())
+
+    return vertical_trim(fin_model_params(cfg), relative)
 
 
 def pair_force_ratio(tab) -> float:
     """rho = F_aft / F_forward: each pair's resultant (CL, CY) magnitude at alpha = beta = 0,
     averaged over its ring angle (the table's delta grid). The allocation's force model."""
+    mags = pair_force_coefficients(tab)
+    return mags[1] / mags[0]
+
+
+def pair_force_coefficients(tab) -> tuple[float, float]:
+    """Each pair's resultant (CL, CY) magnitude at alpha = beta = 0 on q S, averaged over its ring
+    angle (the table's delta grid): (forward, aft)."""
     one = np.zeros(6)
     mags = []
     for fin in range(2):
@@ -90,7 +116,7 @@ def pair_force_ratio(tab) -> float:
         mags.append(float(np.mean(m)))
     if mags[0] <= 0.0:
         raise RuntimeError("the fin table's forward pair makes no force at alpha = beta = 0: no allocation possible")
-    return mags[1] / mags[0]
+    return mags[0], mags[1]
 
 
 def trim(cfg: Config, env=None):
@@ -139,10 +165,20 @@ class Linearization:
     y_trim: np.ndarray  # (12,) outputs at trim (OUTPUT_NAMES order)
 
 
-def linearize(model, env, tab, u0: np.ndarray, eq: Equilibrium, eps: float = 1e-6) -> Linearization:
-    """Central-difference Jacobians of the right-hand side and of the outputs at the trim."""
+def linearize(model, env, tab, u0: np.ndarray, eq: Equilibrium, eps: float = 1e-6, *,
+              fin_fn=None, u_nominal=None, du_eps: float = 1e-5) -> Linearization:
+    """Central-difference Jacobians of the right-hand side and of the outputs at the trim.
+
+    The inputs are the ring angles ``u0`` (rad) unless ``fin_fn(alpha, beta, u) -> (6,)`` gives
+    the fin increments of another input vector ``u`` (linearized about ``u_nominal``, steps ``du_eps``).
+    """
     n = model.n
-    fins = fin_function(tab)
+    if fin_fn is None:
+        ring = fin_function(tab)
+        fin_fn = lambda a, b, u: ring(a, b, u[0], u[1])  # noqa: E731
+        u_nominal = u0
+    u_nominal = np.asarray(u_nominal, dtype=float)
+    fins = fin_fn
     work = make_work(n)
     y_eq = eq.state()
     q_eq = eq.q_TB.copy()
@@ -161,7 +197,7 @@ def linearize(model, env, tab, u0: np.ndarray, eq: Equilibrium, eps: float = 1e-
         y = to_state(z)
         ydot = np.zeros_like(y)
         rhs(0.0, y, ydot, model, env, np.zeros(6), work)  # alpha, beta of this state
-        fin = fins(work.alpha_beta[0], work.alpha_beta[1], u[0], u[1])
+        fin = fins(work.alpha_beta[0], work.alpha_beta[1], u)
         rhs(0.0, y, ydot, model, env, fin, work)
         zdot = np.empty(nz)
         zdot[: 6 * n] = ydot[: 6 * n]
@@ -180,25 +216,27 @@ def linearize(model, env, tab, u0: np.ndarray, eq: Equilibrium, eps: float = 1e-
         return zdot, out
 
     z0 = np.zeros(nz)
-    f0, y0 = evaluate(z0, u0)
+    un = u_nominal
+    f0, y0 = evaluate(z0, un)
     A = np.zeros((nz, nz))
     C = np.zeros((len(OUTPUT_NAMES), nz))
     for j in range(nz):
         dz = np.zeros(nz)
         dz[j] = eps
-        fp, yp = evaluate(z0 + dz, u0)
-        fm, ym = evaluate(z0 - dz, u0)
+        fp, yp = evaluate(z0 + dz, un)
+        fm, ym = evaluate(z0 - dz, un)
         A[:, j] = (fp - fm) / (2 * eps)
         C[:, j] = (yp - ym) / (2 * eps)
-    B = np.zeros((nz, 2))
-    D = np.zeros((len(OUTPUT_NAMES), 2))
-    for j in range(2):
-        du = np.zeros(2)
-        du[j] = 1e-5
-        fp, yp = evaluate(z0, u0 + du)
-        fm, ym = evaluate(z0, u0 - du)
-        B[:, j] = (fp - fm) / 2e-5
-        D[:, j] = (yp - ym) / 2e-5
+    nu = un.shape[0]
+    B = np.zeros((nz, nu))
+    D = np.zeros((len(OUTPUT_NAMES), nu))
+    for j in range(nu):
+        du = np.zeros(nu)
+        du[j] = du_eps
+        fp, yp = evaluate(z0, un + du)
+        fm, ym = evaluate(z0, un - du)
+        B[:, j] = (fp - fm) / (2 * du_eps)
+        D[:, j] = (yp - ym) / (2 * du_eps)
     return Linearization(A, B, C, D, y0)
 
 
@@ -264,7 +302,8 @@ def full_order_radius(plant: control.StateSpace, ctrl: control.StateSpace) -> fl
     return float(np.max(np.abs(np.linalg.eigvals(np.asarray(cl.A)))))
 
 
-def loop_margins(plant: control.StateSpace, ctrl: control.StateSpace) -> list[dict]:
+def loop_margins(plant: control.StateSpace, ctrl: control.StateSpace,
+                 input_names=("delta_f", "delta_a")) -> list[dict]:
     """Gain (dB), phase (deg), delay (ms) and stability (disk) margins of the loop broken at each fin input.
 
     The plant is the full-order linear model (not the reduced one the gains were computed on) and
@@ -296,7 +335,7 @@ def loop_margins(plant: control.StateSpace, ctrl: control.StateSpace) -> list[di
         delays = np.where(wgcs > 0, np.radians(np.mod(pms, 360.0)) / np.where(wgcs > 0, wgcs, 1.0), np.inf)
         k = int(np.argmin(delays)) if delays.size else None
         out.append({
-            "input": ("delta_f", "delta_a")[i],
+            "input": input_names[i],
             # the loop may be conditionally stable (the other fin loop closed leaves unstable poles
             # in this one): then a gain *reduction* also destabilizes it
             "open_loop_unstable_poles": int(np.sum(np.abs(np.linalg.eigvals(A)) > 1.0)),
@@ -310,8 +349,214 @@ def loop_margins(plant: control.StateSpace, ctrl: control.StateSpace) -> list[di
     return out
 
 
-def design(cfg: Config, progress=None) -> DesignResult:
+def drogue_qs_n(model, env, eq) -> float:
+    """q S at the drogue at trim, N per unit fin coefficient (the local dynamic pressure in the wake)."""
+    work = make_work(model.n)
+    y = eq.state()
+    ydot = np.zeros_like(y)
+    fin = np.zeros(6)
+    rhs(0.0, y, ydot, model, env, fin, work)
+    f0 = work.F_aero_T.copy()
+    fin[2] = 1e-3
+    rhs(0.0, y, ydot, model, env, fin, work)
+    return float(np.linalg.norm(work.F_aero_T - f0) / 1e-3)
+
+
+@dataclass(frozen=True)
+class ForceInput:
+    """The force-unit design's input: the fin force at the drogue (F_y starboard, F_z down, body
+    axes), N, with the moments it brings at the fins' stations.
+
+    Attributes
+    ----------
+    qs_n : q S at the drogue at trim, N.
+    pair_force_n : (forward, aft) pair force at trim, N (the disc's radii).
+    x_station_m : body x of the force's point of action, m (the pairs' stations weighted by their force).
+    coefficients_per_n : (6, 2) fin increments [CD, CL, CY, Cl, Cm, Cn] per N of (F_y, F_z).
+    """
+
+    qs_n: float
+    pair_force_n: tuple[float, float]
+    x_station_m: float
+    coefficients_per_n: np.ndarray
+
+    @property
+    def unit_n(self) -> float:
+        """The law's force unit: the forward pair's force, N."""
+        return self.pair_force_n[0]
+
+    @property
+    def force_ratio(self) -> float:
+        return self.pair_force_n[1] / self.pair_force_n[0]
+
+
+def _station_coefficients(x_m: float, c_ref_m: float, qs_n: float) -> np.ndarray:
+    """(6, 2) fin increments per N of (F_y, F_z) applied at body x ``x_m``."""
+    M = np.zeros((6, 2))
+    M[2, 0] = 1.0 / qs_n                # CY
+    M[5, 0] = x_m / (c_ref_m * qs_n)    # Cn = x f_y / c
+    M[1, 1] = -1.0 / qs_n               # CL (F_z down)
+    M[4, 1] = -x_m / (c_ref_m * qs_n)   # Cm = -x f_z / c
+    return M
+
+
+def force_input(cfg: Config, model, env, tab, eq, u0) -> ForceInput:
+    """:class:`ForceInput` at the trim ``eq``.
+
+    The two pairs push at different stations, so near the rings' opposition they also make a
+    couple that turns with them; through the drogue's attitude it changes the force that reaches
+    the drogue's position. The input is therefore the force at the *forward* pair's station, and
+    the aft pair counts with its quasi-static equivalent there: rho_eff = rho * s, s the ratio of
+    the position DC gains of a force at the aft and at the forward station (geometric mean of the
+    lateral and vertical ratios, from the full linear model).
+    """
+    from .fins_config import fin_model_params
+
+    qs = drogue_qs_n(model, env, eq)
+    c_f, c_a = pair_force_coefficients(tab)
+    fm = fin_model_params(cfg)
+    c_ref = cfg.drogue.reference_length_m
+    x_f, x_a = fm.x_cp_m(0), fm.x_cp_m(1)
+    ring = fin_function(tab)
+    M4 = np.hstack([_station_coefficients(x_f, c_ref, qs), _station_coefficients(x_a, c_ref, qs)])
+    lin4 = linearize(model, env, tab, u0, eq, fin_fn=lambda a, b, u: ring(a, b, u0[0], u0[1]) + M4 @ u,
+                     u_nominal=np.zeros(4), du_eps=1e-2)
+    G = np.asarray(control.dcgain(control.ss(lin4.A, lin4.B, lin4.C[:2], lin4.D[:2])))
+    ratio = math.sqrt(max(G[0, 2] / G[0, 0], 1e-3) * max(G[1, 3] / G[1, 1], 1e-3))
+    return ForceInput(qs, (qs * c_f, qs * c_a * ratio), x_f, _station_coefficients(x_f, c_ref, qs))
+
+
+def design_force(cfg: Config, progress=None) -> DesignResult:
+    """The force-unit design (``design.input = "force"``), see the module docstring.
+
+    1. Trim at the rings' opposition (Delta = pi, the net fin force their difference).
+    2. Linearize with the fin force at the drogue as the input (:class:`ForceInput`), normalized
+       by the forward pair's force (the law's unit; the polar allocation inverts force -> rings).
+    3. Balanced reduction, LQR with Bryson weights: position ``bryson_position_m``, force
+       ``bryson_force_n`` (0: the pairs' sum), the paper's other variables ``q_velocity``,
+       ``q_angle``, ``q_rate``.
+    4. Two disturbance states d (Gauss-Markov, tau ``disturbance_tau_s``, sigma
+       ``disturbance_sigma_n``): an unknown force at the drogue, entering where the fins' does.
+       The observer estimates them from the achieved fin force; the law cancels them
+       (u = -K x - d, the column of K), capped at the disc by the allocation. Against a slowly
+       varying force this makes the position loop offset-free on DGPS.
+    """
     d = cfg.design
+    say = progress or (lambda m: None)
+    say("trimming at the rings' opposition")
+    model, env, tab, u0, eq = trim(cfg)
+    fi = force_input(cfg, model, env, tab, eq, u0)
+    ring = fin_function(tab)
+    M = fi.coefficients_per_n * fi.unit_n  # per normalized force
+
+    def fin_fn(a, b, u):
+        return ring(a, b, u0[0], u0[1]) + M @ u
+
+    say("linearizing the full model (force input)")
+    lin = linearize(model, env, tab, u0, eq, fin_fn=fin_fn, u_nominal=np.zeros(2), du_eps=1e-3)
+    if np.max(np.linalg.eigvals(lin.A).real) >= 0:
+        raise RuntimeError("the linearized plant at trim is not stable; balanced reduction needs a stable model")
+    checked = [lin]
+    lin_design = lin
+    if d.force_average_roll:
+        # the opposed plates' crossflow stiffness and couple lie in the plane of the rings and turn
+        # with their common angle: design on the mean of the plant at trim and with both rings a
+        # quarter turn on (that mean is isotropic), check on both
+        say("linearizing with the rings a quarter turn on")
+        u90 = u0 + 0.5 * math.pi
+        eq90 = solve_equilibrium(model, env, fin_coef_fn=lambda a, b: ring(a, b, u90[0], u90[1]))
+        lin90 = linearize(model, env, tab, u90, eq90, u_nominal=np.zeros(2), du_eps=1e-3,
+                          fin_fn=lambda a, b, u: ring(a, b, u90[0], u90[1]) + M @ u)
+        checked.append(lin90)
+        lin_design = Linearization(*(0.5 * (getattr(lin, k) + getattr(lin90, k)) for k in ("A", "B", "C", "D")),
+                                   lin.y_trim)
+    say("reducing")
+    red = reduce_to_physical_state(lin_design, d.reduced_order)
+    dt = 1.0 / d.controller_rate_hz
+    disc = control.sample_system(red, dt, method="zoh")
+    Ad, Bd, Cd = np.asarray(disc.A), np.asarray(disc.B), np.asarray(disc.C)
+    order = Ad.shape[0]
+    f_ref = d.bryson_force_n if d.bryson_force_n > 0 else fi.pair_force_n[0] + fi.pair_force_n[1]
+    Q8 = np.diag([1.0 / d.bryson_position_m ** 2] * 2 + [d.q_velocity] * 2 + [d.q_angle] * 2 + [d.q_rate] * 2)
+    Cx = Cd[: len(STATE_NAMES)]
+    Q = Cx.T @ Q8 @ Cx
+    Q = 0.5 * (Q + Q.T) + 1e-12 * np.trace(Q) * np.eye(order)
+    R = np.eye(2) * (fi.unit_n / f_ref) ** 2
+    say("LQR")
+    K, _, cl_eig = control.dlqr(Ad, Bd, Q, R)
+    K = np.asarray(K)
+    tau = d.disturbance_tau_s if d.disturbance_tau_s > 0 else _gust_time_constant_s(cfg)
+    n_d = 2 if d.disturbance_states else 0
+    a_d = math.exp(-dt / tau)
+    A = np.block([[Ad, Bd[:, :n_d]], [np.zeros((n_d, order)), a_d * np.eye(n_d)]])
+    B = np.vstack([Bd, np.zeros((n_d, 2))])
+    Kf = np.hstack([K, d.disturbance_feedforward * np.eye(2)[:, :n_d]])
+    rows = {name: i for i, name in enumerate(OUTPUT_NAMES)}
+    sel = [rows[m] for _, ms, _, _, _ in GROUPS for m in ms]
+    Cm = np.hstack([Cd[sel], np.zeros((len(sel), n_d))])
+    meas_sigma = np.array([0.02, 0.02, math.radians(0.1), math.radians(0.1), 1e-3, 1e-3])
+    q_d = (d.disturbance_sigma_n / fi.unit_n) ** 2 * (1.0 - a_d * a_d)
+    G = np.hstack([np.eye(order + n_d), B])
+    process = np.diag(np.concatenate([np.full(order, d.observer_state_noise), np.full(n_d, q_d),
+                                      np.full(2, d.observer_input_noise_rad ** 2)]))
+    say("observer")
+    Lall, _, obs_eig = control.dlqe(A, G, Cm, process, np.diag(meas_sigma ** 2))
+    Lall = np.asarray(Lall)
+    groups, k = [], 0
+    for name, ms, units, rate, timeout in GROUPS:
+        m = len(ms)
+        idx = [rows[x] for x in ms]
+        groups.append(GroupSpec(
+            name=name, measurement_names=ms, units=units, rate_hz=rate, timeout_s=timeout,
+            y_trim=np.asarray(lin.y_trim)[idx],
+            y_dev_max=np.array([5.0 if u == "m" else 1.0 if u == "rad" else 5.0 for u in units]),
+            C=Cm[k:k + m], L=Lall[:, k:k + m]))
+        k += m
+    scale = np.array([5.0, 5.0, 10.0, 10.0, 0.5, 0.5, 5.0, 5.0])
+    x_dev_max = np.array([float(np.max(scale / np.maximum(np.abs(Cx[:, j]), 1e-12))) for j in range(order)])
+    x_dev_max = np.concatenate([np.minimum(x_dev_max, 1e4), np.full(n_d, 8.0)])
+    names = tuple(f"balanced_{i + 1}" for i in range(order)) + ("d_f_y", "d_f_z")[:n_d]
+    Qa = np.zeros((order + n_d, order + n_d))
+    Qa[:order, :order] = Q
+    hyst = max(d.allocation_hysteresis_n / fi.unit_n, d.allocation_hysteresis_hole * abs(1.0 - fi.force_ratio))
+    gains = Gains(
+        dt_s=dt, state_names=names, state_units=("-",) * (order + n_d), input_names=("f_y", "f_z"),
+        x_trim=np.zeros(order + n_d), x_dev_max=x_dev_max, u_trim_rad=u0, A=A, B=B, K=Kf, groups=tuple(groups),
+        failsafe_group="dgps", lqr_Q=Qa, lqr_R=R, created_by="drogue-hil design 2 (force input)",
+        allocation=PolarAllocation(fi.force_ratio, tuple(float(v) for v in u0), min(hyst, 1.0)),
+    )
+    full = control.sample_system(with_servo_lag(lin, sel, cfg.fins.servo_tau_s), dt, method="zoh")
+    ctrl = observer_controller(A, B, Cm, Kf, Lall, dt)
+    say("full-order check")
+    margins = loop_margins(full, ctrl, input_names=("f_y", "f_z"))
+    rho_full = max(full_order_radius(control.sample_system(with_servo_lag(x, sel, cfg.fins.servo_tau_s), dt,
+                                                           method="zoh"), ctrl) for x in checked)
+    checks = {"reduced_dc_gain_error": _dc_check(lin_design, red),
+              "observer_spectral_radius": float(np.max(np.abs(obs_eig))),
+              "full_order_closed_loop_radius": rho_full, "full_order_state_count": int(lin.A.shape[0]) + 2,
+              "force_unit_n": fi.unit_n, "pair_force_n": list(fi.pair_force_n), "force_station_m": fi.x_station_m,
+              "bryson_force_n": f_ref, "disturbance_tau_s": tau, "trim_fin_force_n": float(np.linalg.norm(
+                  gains.allocation.trim_force) * fi.unit_n)}
+    if rho_full >= 1.0:
+        raise RuntimeError(f"the controller destabilizes the full {lin.A.shape[0] + 2}-state linear plant with its "
+                           f"servos (closed-loop spectral radius {rho_full:.4f} >= 1). Raise design.reduced_order "
+                           f"or design.observer_input_noise_rad, or soften the weights")
+    return DesignResult(gains, red, disc, np.asarray(cl_eig), margins, eq, u0, lin, checks)
+
+
+def _gust_time_constant_s(cfg: Config) -> float:
+    """L/V of the lateral/vertical Dryden scale at the flight condition, s."""
+    fc = flight_condition(cfg)
+    h_ft = cfg.flight.altitude_m / 0.3048
+    L_m = (1750.0 if h_ft >= 2000.0 else max(h_ft, 10.0)) * 0.3048  # MIL-F-8785C, above 2000 ft
+    return L_m / fc.airspeed_mps
+
+
+def design(cfg: Config, progress=None) -> DesignResult:
+    """The design for ``cfg`` (a function of the config alone: campaigns may call it per grid point)."""
+    d = cfg.design
+    if d.input == "force":
+        return design_force(cfg, progress)
     say = progress or (lambda m: None)
     say("trimming")
     model, env, tab, u0, eq = trim(cfg)

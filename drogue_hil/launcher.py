@@ -6,7 +6,14 @@ Wiring of a run, in one place:
 * a fresh command-signing key, handed to the children in the environment (never on a command line);
 * the plant listens on ``--zenoh-listen`` (default: a free loopback port), the controller and the
   recorder connect to it;
-* the plant waits for the controller and the recorder before its first step;
+* the plant waits for the controller and the recorder before its first step; the children are
+  supervised, so their own meeting timeouts are long (``SUPERVISED_MEET_TIMEOUT_S``: a first run
+  compiles the kernels for a minute or more) and the launcher fails the run at once, with the
+  last lines of its log, when a child dies before the run starts;
+* the run's time budget counts from the moment the plant reports it met the others (its log
+  line "met the controller"), not from the start of the set-up;
+* the children run the launcher's own code: ``python -P`` keeps the current directory off their
+  ``sys.path``;
 * the children die with the launcher (``PR_SET_PDEATHSIG``), and every child still alive when the
   run ends, fails or is interrupted is terminated, then killed.
 
@@ -21,6 +28,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,6 +40,15 @@ from link.transport import free_tcp_endpoint
 from .config import Config
 
 _PR_SET_PDEATHSIG = 1
+#: how long a supervised child waits for its peers after its own set-up, s (the launcher stops
+#: everything sooner if a child dies)
+SUPERVISED_MEET_TIMEOUT_S = 1800.0
+#: the set-up of the children (equilibrium, meshes, compilation on a cold cache) may take this long, s
+SETUP_TIMEOUT_S = 1800.0
+#: how long the recorder may take to drain the run after the plant's end before it is stopped, s
+RECORDER_DRAIN_S = 60.0
+#: the plant's log line once it has met the others and starts its loop
+_PLANT_RUNNING = "met the controller"
 
 
 def _die_with_parent() -> None:  # runs in the child between fork and exec
@@ -55,6 +72,20 @@ class Child:
     def returncode(self) -> int | None:
         return None if self.proc is None else self.proc.poll()
 
+    def log_tail(self, lines: int = 8) -> str:
+        """The last ``lines`` lines of the child's log (stderr), for error messages."""
+        try:
+            text = self.log.read_text(errors="replace").rstrip().splitlines()
+        except OSError:
+            return "(no log)"
+        return "\n    ".join(text[-lines:]) or "(empty log)"
+
+    def log_has(self, needle: str) -> bool:
+        try:
+            return needle in self.log.read_text(errors="replace")
+        except OSError:
+            return False
+
     def describe_exit(self) -> str:
         rc = self.returncode
         if rc is None:
@@ -77,10 +108,12 @@ class RunOptions:
     rrd: Path | None = None
     record: bool = True
     quiet: bool = False
+    plant_args: list[str] = field(default_factory=list)  # for the plant only (--gcs, --geodetic-origin)
 
 
 def _cli() -> list[str]:
-    return [sys.executable, "-m", "drogue_hil.cli"]
+    # -P: not the current directory's copy of the package, the one this launcher runs
+    return [sys.executable, "-P", "-m", "drogue_hil.cli"]
 
 
 class Launcher:
@@ -109,12 +142,12 @@ class Launcher:
             a += ["--duration", repr(o.duration_s)]
         if o.seed is not None:
             a += ["--seed", str(o.seed)]
-        return a + list(o.link_args)
+        return a + list(o.link_args) + ["--set", f"link.meet_timeout_s={SUPERVISED_MEET_TIMEOUT_S:g}"]
 
     def _plan(self) -> None:
         o = self.opt
         listen = o.listen or [self.endpoint]
-        plant = _cli() + ["plant", *self._common(), "--json", "--report", str(self.out / "plant.json")]
+        plant = _cli() + ["plant", *self._common(), *o.plant_args, "--json", "--report", str(self.out / "plant.json")]
         for ep in listen:
             plant += ["--zenoh-listen", ep]
         if o.record:
@@ -164,13 +197,16 @@ class Launcher:
         env[cfg.link.signing_key_env] = generate_key().hex()
         t0 = time.monotonic()
         duration = self.opt.duration_s or cfg.scenario.duration_s
-        # generous: set-up (equilibrium, meshes, numba cache), the meeting, then the run itself
-        budget = cfg.link.meet_timeout_s + 60.0 + duration * (2.0 if self.opt.mode == "realtime" else 10.0)
+        # from the moment the plant runs: the run itself, generously (a lockstep step may be slow on
+        # a busy machine), and the end of the run (reports, the recorder's last flush)
+        budget = 60.0 + duration * (2.0 if self.opt.mode == "realtime" else 10.0)
         self._say(f"{cfg.meta.name} {self.opt.mode}, prefix {self.keys.prefix}, plant on {self.endpoint}, "
                   f"files in {self.out}/")
         failure = None
         interrupted = None
-        previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+        # handlers can only be installed from the main thread (a campaign worker runs us in another)
+        in_main = threading.current_thread() is threading.main_thread()
+        previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)} if in_main else {}
 
         def on_signal(signum, _frame):
             nonlocal interrupted
@@ -182,13 +218,29 @@ class Launcher:
             self._start(env)
             plant, ctrl = self.children["plant"], self.children["controller"]
             reported = set()
+            running_since = None
             while plant.returncode is None:
                 if interrupted:
                     failure = f"interrupted by {interrupted}"
                     self._stop(plant, 10.0)  # the plant writes its report on SIGTERM
                     break
-                if time.monotonic() - t0 > budget:
-                    failure = f"run took longer than {budget:.0f} s: stopped"
+                if running_since is None:
+                    if plant.log_has(_PLANT_RUNNING):
+                        running_since = time.monotonic()
+                        self._say(f"plant and controller met after {running_since - t0:.1f} s of set-up: running")
+                    else:
+                        dead = [c for c in self.children.values() if c.name != "plant" and c.returncode is not None]
+                        if dead:
+                            c = dead[0]
+                            failure = (f"{c.name} ended ({c.describe_exit()}) before the run started; "
+                                       f"last lines of {c.log}:\n    {c.log_tail()}")
+                            self._stop(plant, 10.0)
+                            break
+                        if time.monotonic() - t0 > SETUP_TIMEOUT_S:
+                            failure = f"set-up took longer than {SETUP_TIMEOUT_S:.0f} s: stopped"
+                            break
+                elif time.monotonic() - running_since > budget:
+                    failure = f"the run took longer than {budget:.0f} s after the start: stopped"
                     break
                 for c in self.children.values():
                     if c.name not in reported and c.name != "plant" and c.returncode is not None:
@@ -199,7 +251,8 @@ class Launcher:
                 time.sleep(0.05)
             plant.ended = time.monotonic()
             if plant.returncode not in (0, None):
-                failure = failure or f"plant ended with {plant.describe_exit()} (log: {plant.log})"
+                failure = failure or (f"plant ended with {plant.describe_exit()}; last lines of {plant.log}:"
+                                      f"\n    {plant.log_tail()}")
             # the controller stops by itself when the plant powers off; the recorder drains and closes
             deadline = time.monotonic() + cfg.link.peer_timeout_s + 5.0
             while ctrl.returncode is None and time.monotonic() < deadline:
@@ -207,7 +260,9 @@ class Launcher:
             self._stop(ctrl, 5.0)
             if "recorder" in self.children:
                 rec = self.children["recorder"]
-                deadline = time.monotonic() + 3.0
+                # it stops by itself once it has drained the run (1 s of quiet after POWEROFF); at
+                # idle priority on a busy machine that can take a while
+                deadline = time.monotonic() + RECORDER_DRAIN_S
                 while rec.returncode is None and time.monotonic() < deadline:
                     time.sleep(0.05)
                 self._stop(rec, 20.0)
@@ -232,11 +287,11 @@ class Launcher:
         plant, ctrl, rec = self._report("plant"), self._report("controller"), self._report("recorder")
         processes = {n: {"exit": c.describe_exit(), "report": str(c.report) if c.report.exists() else None,
                          "log": str(c.log)} for n, c in self.children.items()}
-        out = {"scenario": self.cfg.meta.name, "run_id": self.run_id, "mode": self.opt.mode,
-               "control": self.opt.control, "processes": processes, "output_dir": str(self.out)}
+        out = {"scenario": self.cfg.meta.name, "profile": self.cfg.profile or None, "run_id": self.run_id,
+               "mode": self.opt.mode, "control": self.opt.control, "processes": processes, "output_dir": str(self.out)}
         if plant is None:
-            out.update(failed=True, error=failure or "the plant wrote no report (see its log)",
-                       events=self.events, wall_s=wall_s)
+            error = failure or "the plant wrote no report (see its log)"
+            out.update(failed=True, error=error, failures=[error], events=self.events, wall_s=wall_s)
             return out
         ctrl = ctrl or {}
         for k in ("seed", "peak_deviation_m", "rms_deviation_m", "final_deviation_m", "within_capture_radius",
@@ -248,7 +303,8 @@ class Launcher:
         up_sent = plant["sensor_frames"]["offered"]
         up_recv = sum(ctrl.get("accepted", {}).values()) if ctrl else 0
         down_sent = ctrl.get("commands_sent", 0)
-        down_recv = plant["commands"]["applied"] + plant["commands"]["stale"]
+        # every command that reached the plant: applied, overtaken (stale), or arrived after its last step
+        down_recv = plant["commands"]["applied"] + plant["commands"]["stale"] + plant.get("commands_after_end", 0)
         lockstep = self.opt.mode == "lockstep"
         out["link"] = {
             "up": {"sent": up_sent, "received": up_recv, "lost": max(up_sent - up_recv, 0),
@@ -264,6 +320,7 @@ class Launcher:
                            "controller_entries": ctrl.get("failsafe_events", 0),
                            "controller_modes": ctrl.get("controller_modes")}
         out["rejected_commands"] = plant.get("rejected_commands", 0)
+        out["rejected_sensor_frames"] = ctrl.get("rejected_frames") if ctrl else None
         out["malformed_frames"] = {"commands": plant.get("malformed_commands", 0),
                                    "sensors": ctrl.get("rejected_frames", 0)}
         out["timing"] = {
@@ -278,15 +335,42 @@ class Launcher:
                            "plant_threads": plant.get("threads"), "controller_threads": ctrl.get("threads")},
         }
         out["controller"] = ctrl.get("controller")
+        out["controller_lost_at_s"] = plant.get("controller_lost_at_s")
+        out["controller_lost_declared_at_s"] = plant.get("controller_lost_declared_at_s")
         if plant.get("controller_lost_at_s") is not None:
-            out["controller_lost_at_s"] = plant["controller_lost_at_s"]
-            self._say(f"controller lost at t = {plant['controller_lost_at_s']:.2f} s: the plant flew on in fail-safe")
+            self._say(f"controller lost: its last command came at t = {plant['controller_lost_at_s']:.2f} s, declared "
+                      f"lost at t = {plant['controller_lost_declared_at_s']:.2f} s: the plant flew on in fail-safe")
+        out["telemetry_dropped"] = None
         if rec is not None:
             out["recording"] = {k: rec.get(k) for k in ("rrd", "tlog") if k in rec} or None
             out["recorder"] = {k: v for k, v in rec.items() if k not in ("rrd", "tlog")}
+            out["telemetry_dropped"] = sum(int(k.get("seq_lost") or 0) for k in rec.get("keys", {}).values())
         out["events"] = self.events
-        if failure:
-            out.update(failed=True, error=failure)
+        out["failures"] = self._failures(failure, plant, ctrl, rec)
+        if out["failures"]:
+            out.update(failed=True, error="; ".join(out["failures"]))
+        return out
+
+    def _failures(self, failure: str | None, plant: dict, ctrl: dict, rec: dict | None) -> list[str]:
+        """Why the run is not a clean run, one cause an entry (empty: exit code 0)."""
+        out = [failure] if failure else []
+        c = self.children.get("controller")
+        if c is not None and c.returncode not in (0, None):
+            out.append(f"controller ended ({c.describe_exit()}) before the plant finished (log: {c.log})")
+        if plant.get("controller_lost_at_s") is not None:
+            out.append(f"controller lost: no command after t = {plant['controller_lost_at_s']:.2f} s "
+                       f"(the plant flew on in fail-safe)")
+        commands = plant.get("commands") or {}
+        if self.opt.control and ctrl and ctrl.get("commands_sent", 0) > 0 and commands.get("applied", 0) == 0:
+            out.append(f"no command of the controller was accepted ({plant.get('rejected_commands', 0)} rejected): "
+                       "do plant and controller share the signing key?")
+        r = self.children.get("recorder")
+        if r is not None:
+            if rec is None:
+                out.append(f"recording incomplete: the recorder ({r.describe_exit()}) wrote no statistics (log: {r.log})")
+            elif rec.get("stopped_by") != "plant poweroff":
+                out.append(f"recording incomplete: the recorder was stopped ({rec.get('stopped_by')}) before it had "
+                           f"drained the run (log: {r.log})")
         return out
 
 

@@ -23,7 +23,7 @@ from link import records
 from link.impairments import NONE, ImpairedChannel, LinkProfile
 from link.samples import FinCommand, Sample, TruthSample
 from plant.actuators import make_actuators
-from plant.environment import hold_steady_fields, receiver_position
+from plant.environment import ON_BOW, ON_HELD, hold_steady_fields, receiver_position
 from plant.fins.servo import ServoParams
 from plant.plant import Plant
 from plant.sensors import SensorParams, SensorSuite, SensorTruth
@@ -235,9 +235,9 @@ class PlantSide:
         tr = self.plant.truth()
         env, n = self.plant.env, self.setup.model.n
         p_rx = np.full(3, np.nan)
-        if env.on[1]:
+        if env.on[ON_BOW]:
             receiver_position(env.receiver, tr.t_ns * 1e-9, p_rx)
-        w_steady = env.held[n].copy() if env.on[3] else np.full(3, np.nan)
+        w_steady = env.held[n].copy() if env.on[ON_HELD] else np.full(3, np.nan)
         self._snapshots.append((tr, p, self.act.cmd_rad.copy(), p_rx, w_steady, float(self.failsafe)))
 
     def _encode_snapshot(self, snap) -> None:

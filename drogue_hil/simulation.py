@@ -48,7 +48,11 @@ class RunSetup:
 
 def build_environment(cfg: Config, fc: FlightCondition, n_points: int, p_drogue_ref_T: np.ndarray,
                       seed: int, duration_s: float, progress=None) -> Environment:
-    """The scenario's environment; the receiver path and gust station follow the reference drogue."""
+    """The scenario's environment; the receiver path and gust station follow the reference drogue.
+
+    Turbulence: ``turbulence.filter`` picks the shaping-filter normalisation, ``turbulence.scope``
+    whether the gust acts along the whole hose or on the drogue alone (docs/parameters.md).
+    """
     w_inf = (-fc.airspeed_mps, 0.0, 0.0)
     kw = {}
     if cfg.wake.enabled:
@@ -65,51 +69,92 @@ def build_environment(cfg: Config, fc: FlightCondition, n_points: int, p_drogue_
                   receiver=np.concatenate([p0, v, [b.start_s, t_stop]]))
     if cfg.turbulence.enabled:
         t = cfg.turbulence
-        params = dryden_params(cfg.flight.altitude_m, fc.airspeed_mps, t.intensity, scale_lengths=t.scale_lengths)
+        params = dryden_params(cfg.flight.altitude_m, fc.airspeed_mps, t.intensity, scale_lengths=t.scale_lengths,
+                               filter=t.filter)
         kw["gust"] = make_gust_track(params, duration_s + 1.0, t.dt_s, seed, x_ref_m=float(p_drogue_ref_T[0]),
                                      max_offset_m=_GUST_MARGIN_M)
+        kw["gust_scope"] = t.scope
     return make_environment(w_inf, n_points, **kw)
 
 
-def setup_run(cfg: Config, *, seed: int | None = None, duration_s: float | None = None, progress=None,
-              u_trim_rad=None) -> RunSetup:
-    """Reference (wake-only equilibrium with the fins at trim) and the full environment."""
+@dataclass(frozen=True)
+class Prepared:
+    """The seed-independent part of a run's set-up, reusable by every run of one configuration.
+
+    No run writes into it: the plant starts from a copy of the reference state, the law is built
+    afresh from ``gains`` (:func:`make_law`) and the environment, whose mesh-walk counters a run
+    writes, is built per run (:func:`build_environment`, :func:`drogue_hil.flowfields.fresh_arrays`).
+    """
+
+    fc: FlightCondition
+    model: object
+    table: object
+    u_trim: np.ndarray
+    reference: Equilibrium
+    gains: object = None
+
+
+def prepare_run(cfg: Config, *, u_trim_rad=None, gains=None, progress=None) -> Prepared:
+    """Flight condition, model, fin table and reference (wake-only equilibrium, fins at trim)."""
     from .design import fin_function, load_fin_table, trim_angles
 
     fc = flight_condition(cfg)
     model = model_from_config(cfg, fc)
-    seed = cfg.scenario.seed if seed is None else int(seed)
-    duration_s = cfg.scenario.duration_s if duration_s is None else float(duration_s)
     n_points = model.n + 1
     wake_only = dataclasses.replace(cfg, bow_wave=dataclasses.replace(cfg.bow_wave, enabled=False),
                                     turbulence=dataclasses.replace(cfg.turbulence, enabled=False))
-    env_ref = build_environment(wake_only, fc, n_points, np.zeros(3), seed, duration_s, progress)
+    env_ref = build_environment(wake_only, fc, n_points, np.zeros(3), cfg.scenario.seed, cfg.scenario.duration_s,
+                                progress)
     table = load_fin_table(cfg)
+    if u_trim_rad is None and gains is not None:
+        u_trim_rad = gains.u_trim_rad
     u0 = np.asarray(trim_angles(cfg) if u_trim_rad is None else u_trim_rad, dtype=float)
     fins = fin_function(table)
     reference = solve_equilibrium(model, env_ref, fin_coef_fn=lambda a, b: fins(a, b, u0[0], u0[1]))
     if not reference.converged:
         raise RuntimeError(f"{cfg.source}: reference equilibrium did not converge "
                            f"(residual {reference.residual_mps2:.3g} m/s^2)")
-    env = build_environment(cfg, fc, n_points, reference.P_T[-1], seed, duration_s, progress)
-    return RunSetup(cfg, fc, model, env, reference, seed, duration_s, table, u0)
+    return Prepared(fc, model, table, u0, reference, gains)
 
 
-def load_controller(cfg: Config):
-    """The flight-controller law of the scenario, from its gains file."""
+def setup_run(cfg: Config, *, seed: int | None = None, duration_s: float | None = None, progress=None,
+              u_trim_rad=None, prepared: Prepared | None = None) -> RunSetup:
+    """Reference (wake-only equilibrium with the fins at trim) and the full environment.
+
+    ``prepared`` (:func:`prepare_run` of the same ``cfg``) skips the seed-independent part.
+    """
+    seed = cfg.scenario.seed if seed is None else int(seed)
+    duration_s = cfg.scenario.duration_s if duration_s is None else float(duration_s)
+    p = prepare_run(cfg, u_trim_rad=u_trim_rad, progress=progress) if prepared is None else prepared
+    env = build_environment(cfg, p.fc, p.model.n + 1, p.reference.P_T[-1], seed, duration_s, progress)
+    return RunSetup(cfg, p.fc, p.model, env, p.reference, seed, duration_s, p.table, p.u_trim)
+
+
+def load_gains(cfg: Config):
+    """The scenario's gains file (:class:`flight_controller.gains.Gains`)."""
     from flight_controller.gains import Gains
-    from flight_controller.law import FixedLaw, FloatLaw
 
     path = config_relative(cfg.design.gains_file)
     if not path.exists():
         raise FileNotFoundError(f"{cfg.source}: design.gains_file {str(path)!r} not found: run `drogue-hil design` first")
-    gains = Gains.load(path)
-    law = FixedLaw.from_gains(gains) if cfg.scenario.controller_law == "fixed" else FloatLaw(gains)
-    return gains, law
+    return Gains.load(path)
+
+
+def make_law(cfg: Config, gains):
+    """A fresh flight-controller law of the scenario (fixed point or its float reference)."""
+    from flight_controller.law import FixedLaw, FloatLaw
+
+    return FixedLaw.from_gains(gains) if cfg.scenario.controller_law == "fixed" else FloatLaw(gains)
+
+
+def load_controller(cfg: Config):
+    """The flight-controller law of the scenario, from its gains file."""
+    gains = load_gains(cfg)
+    return gains, make_law(cfg, gains)
 
 
 def simulate(cfg: Config, *, control: bool = True, seed: int | None = None, duration_s: float | None = None,
-             progress=None, up=None, down=None) -> dict:
+             progress=None, up=None, down=None, prepared: Prepared | None = None) -> dict:
     """Run a scenario in process; returns the summary of DESIGN.md plus recorded series.
 
     The plant side (:class:`drogue_hil.plant_side.PlantSide`) and the controller side
@@ -118,7 +163,9 @@ def simulate(cfg: Config, *, control: bool = True, seed: int | None = None, dura
     (:func:`link.messages.quantize`) so that a lockstep run over the wire sees bit-identical values.
     With ``control`` the law runs every controller period on the newest samples; without, every
     tick commands the trim angles (PASSIVE). ``up``/``down`` are link impairment profiles applied
-    in sim time. The returned dict has the JSON summary keys and a private ``_series`` entry.
+    in sim time. ``prepared``: :func:`prepare_run` of this ``cfg`` with its ``gains``, kept by a
+    caller that runs one configuration many times (campaign workers); the results are the same.
+    The returned dict has the JSON summary keys and a private ``_series`` entry.
     """
     from flight_controller.runner import ControllerSide
     from link.clock import gc_quiet
@@ -128,8 +175,14 @@ def simulate(cfg: Config, *, control: bool = True, seed: int | None = None, dura
     from .plant_side import PlantSide
 
     t_wall0 = time.perf_counter()
-    gains, law = load_controller(cfg)
-    s = setup_run(cfg, seed=seed, duration_s=duration_s, progress=progress, u_trim_rad=gains.u_trim_rad)
+    if prepared is None:
+        gains, law = load_controller(cfg)
+    elif prepared.gains is None:
+        raise ValueError("simulate(prepared=...) needs prepare_run(cfg, gains=load_gains(cfg))")
+    else:
+        gains, law = prepared.gains, make_law(cfg, prepared.gains)
+    s = setup_run(cfg, seed=seed, duration_s=duration_s, progress=progress, u_trim_rad=gains.u_trim_rad,
+                  prepared=prepared)
     ps = PlantSide(cfg, s, up=up or NONE, down=down or NONE)
     cs = ControllerSide(law if control else None, gains.u_trim_rad)
     cs.warm_up()  # load the compiled law now, not inside the first timed tick
@@ -151,6 +204,7 @@ def simulate(cfg: Config, *, control: bool = True, seed: int | None = None, dura
     summary = ps.summary()
     return {
         "scenario": cfg.meta.name,
+        "profile": cfg.profile or None,
         "seed": s.seed,
         "control": control,
         **summary,

@@ -42,8 +42,8 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-__all__ = ["Allocation", "FixedAllocation", "allocate_bam", "atan2_bam", "equivalent_bam", "isqrt",
-           "sincos_bam"]
+__all__ = ["Allocation", "FixedAllocation", "PolarAllocation", "allocate_bam", "allocate_polar_bam",
+           "atan2_bam", "coordinated_step", "coordinated_step_bam", "equivalent_bam", "isqrt", "sincos_bam"]
 
 FORCE_FRAC = 28  #: Q28 forces (normalized by the forward pair): |T| < 8 keeps squares in int64
 UNIT_FRAC = 30  #: sin/cos results
@@ -297,11 +297,18 @@ class FixedAllocation:
     (2^-32 turn; 0 here, set by the law from its parameters).
     """
 
-    source: Allocation
+    source: Allocation | PolarAllocation
     constants: np.ndarray
 
+    @property
+    def polar(self) -> bool:
+        """True for the polar allocation's constants (:func:`allocate_polar_bam`)."""
+        return self.constants.shape[0] == N_POLAR_CONSTANTS
+
     @classmethod
-    def from_float(cls, a: Allocation) -> FixedAllocation:
+    def from_float(cls, a: Allocation | PolarAllocation) -> FixedAllocation:
+        if isinstance(a, PolarAllocation):
+            return cls(a, polar_constants(a))
         rho = a.force_ratio
         J_turn = a.jacobian * (2.0 * math.pi)
         Ji_turn = a._Ji / (2.0 * math.pi)
@@ -333,3 +340,196 @@ class FixedAllocation:
             raise ValueError(f"allocation: a command limit of {du_max_turn_raw / 2**32 * 360:.1f} deg overflows "
                              f"the 64-bit force arithmetic")
         return k
+
+
+# ----------------------------------------------------------------------------- polar allocation
+#
+# The force-unit design (``design.input = "force"``): the LQR's input *is* the fin force at the
+# drogue, normalized by the forward pair's force, and the trim sits at the rings' opposition
+# (Delta = pi, the resultant's smallest size 1 - rho), so the reachable disc is centred on the
+# operating point. The law's deviation du is then a force (normalized; stored in the same
+# binary-angle format as a ring deviation: one "rad" of du is one unit of force), J = I.
+#
+# Request T = F_0 + du. Its size sets the rings' difference (law of cosines), its direction their
+# common angle; both signs of Delta give the same force and the one with the least ring travel
+# from the applied angles is taken. Below ``hysteresis`` in size (a little above the pairs'
+# difference 1 - rho, the hole no configuration reaches) the exact inverse would turn both rings
+# by up to half a turn whenever sensor noise flips the request's direction; there the forward
+# ring holds and the aft ring turns to the force closest to the request that it can add
+# (w_a = rho (T - w_f) / |T - w_f|): exact for requests across the forward pair's axis, the
+# common small-signal case at trim, off by at most about twice the hole along it. Saturation keeps the direction: |T| is clamped to [1 - rho, 1 + rho]
+# by clamping cos(Delta) to [-1, 1]. The rings then slew together (:func:`coordinated_step_bam`):
+# both move along the straight line to their targets, the faster one at the slew limit.
+
+_HYST2 = N_CONSTANTS  #: slot of the hysteresis threshold, squared size in Q28
+N_POLAR_CONSTANTS = N_CONSTANTS + 1
+POLAR_DU_MAX = 2.0  #: per-axis limit of a force request (normalized), beyond the disc's 1 + rho
+
+
+def _wrap_2pi(a: float) -> float:
+    return a % (2.0 * math.pi)
+
+
+@dataclass(frozen=True)
+class PolarAllocation:
+    """The polar allocation in float64 (reference of :func:`allocate_polar_bam`).
+
+    Parameters
+    ----------
+    force_ratio : float
+        rho = F_aft / F_forward, in [0.1, 1.5], not 1 (the pairs must differ for a unique inverse
+        at zero request; equal pairs are fine too, the inner hole is then a point).
+    u_trim_rad : (2,) trim ring angles (forward, aft), rad; their difference should be near pi.
+    hysteresis : float
+        Request size (normalized force) below which the applied force's direction is kept, >= 0.
+    """
+
+    force_ratio: float
+    u_trim_rad: tuple[float, float]
+    hysteresis: float
+
+    def __post_init__(self):
+        rho, h = self.force_ratio, self.hysteresis
+        if not (math.isfinite(rho) and 0.1 <= rho <= 1.5):
+            raise ValueError(f"allocation.force_ratio = {rho!r}: must be in [0.1, 1.5]")
+        if not (math.isfinite(h) and 0.0 <= h <= 1.0):
+            raise ValueError(f"allocation.hysteresis = {h!r}: must be in [0, 1] (normalized force)")
+        u = tuple(float(x) for x in self.u_trim_rad)
+        object.__setattr__(self, "u_trim_rad", u)
+        f0 = _v(u[0]) + rho * _v(u[1])
+        f0.setflags(write=False)
+        object.__setattr__(self, "_f0", f0)
+
+    kind = "polar"
+
+    @property
+    def trim_force(self) -> np.ndarray:
+        """F_0, (2,) normalized."""
+        return self._f0
+
+    def force(self, u_rad) -> np.ndarray:
+        """F(u), (2,): the resultant of both pairs in the drogue's (Y, Z) plane, normalized."""
+        return _v(float(u_rad[0])) + self.force_ratio * _v(float(u_rad[1]))
+
+    def allocate(self, du, u_now_rad) -> np.ndarray:
+        """Ring angles in [0, 2 pi) (2,) for the force request F_0 + du (normalized), from the applied ``u_now_rad``."""
+        rho = self.force_ratio
+        t = self._f0 + np.clip(np.asarray(du, dtype=float), -POLAR_DU_MAX, POLAR_DU_MAX)
+        r2 = float(t @ t)
+        if r2 < self.hysteresis ** 2:
+            # hold the forward ring, turn the aft one to the nearest force it can add
+            e = t - _v(float(u_now_rad[0]))
+            return np.array([_wrap_2pi(float(u_now_rad[0])), _wrap_2pi(math.atan2(-e[0], -e[1]))])
+        phi = math.atan2(t[0], -t[1])
+        c = min(max((r2 - 1.0 - rho * rho) / (2.0 * rho), -1.0), 1.0)
+        s = math.sqrt(1.0 - c * c)
+        delta = math.atan2(s, c)
+        psi = math.atan2(-rho * s, 1.0 + rho * c)
+        best, travel = None, None
+        for sign in (1.0, -1.0):
+            d_f = sign * psi - phi
+            cand = np.array([_wrap_2pi(d_f), _wrap_2pi(d_f + sign * delta)])
+            tr = float(np.max(np.abs((cand - np.asarray(u_now_rad) + math.pi) % (2 * math.pi) - math.pi)))
+            if travel is None or tr < travel:
+                best, travel = cand, tr
+        return best
+
+    def equivalent(self, u_rad) -> np.ndarray:
+        """du_eq = F(u) - F_0, (2,) normalized: the force the applied angles make, less the trim's."""
+        return self.force(u_rad) - self._f0
+
+
+def coordinated_step(u_rad, target_rad, max_step_rad) -> np.ndarray:
+    """Both rings towards their targets (each the short way) along one straight line in ring
+    space, the one with further to go at ``max_step_rad``; float reference of :func:`coordinated_step_bam`."""
+    d = (np.asarray(target_rad) - np.asarray(u_rad) + math.pi) % (2 * math.pi) - math.pi
+    m = float(np.max(np.abs(d)))
+    if m > max_step_rad:
+        d = d * (max_step_rad / m)
+    return np.mod(np.asarray(u_rad) + d, 2 * math.pi)
+
+
+@numba.njit(cache=True)
+def _bam_sdiff(a, b):
+    return ((a - b + _HALF) & _MASK) - _HALF
+
+
+@numba.njit(cache=True)
+def coordinated_step_bam(u0, u1, t0, t1, max_step):
+    """:func:`coordinated_step` on binary angles (integers; the shorter move scaled with rounding)."""
+    d0 = _bam_sdiff(t0, u0)
+    d1 = _bam_sdiff(t1, u1)
+    a0 = d0 if d0 >= 0 else -d0
+    a1 = d1 if d1 >= 0 else -d1
+    m = a0 if a0 > a1 else a1
+    if m > max_step:
+        # |d| < 2^31 and max_step < 2^31: the products fit int64
+        d0 = _div_round(d0 * max_step, m)
+        d1 = _div_round(d1 * max_step, m)
+    return (u0 + d0) & _MASK, (u1 + d1) & _MASK
+
+
+@numba.njit(cache=True)
+def _div_round(a, m):
+    """a / m rounded to nearest, ties away from zero (m > 0)."""
+    if a >= 0:
+        return (2 * a + m) // (2 * m)
+    return -((2 * (-a) + m) // (2 * m))
+
+
+@numba.njit(cache=True)
+def _travel(d0, d1):
+    """The larger of |d0|, |d1| (integers)."""
+    if d0 < 0:
+        d0 = -d0
+    if d1 < 0:
+        d1 = -d1
+    return d0 if d0 > d1 else d1
+
+
+@numba.njit(cache=True)
+def allocate_polar_bam(d0, d1, u0, u1, k):
+    """Ring angles (binary) for the force request F_0 + (d0, d1) (du format), from the applied
+    angles (u0, u1); ``k`` the polar :attr:`FixedAllocation.constants` (limit in ``k[16]``)."""
+    dmax = k[_DU_MAX]
+    d0 = _limit(d0, -dmax, dmax)
+    d1 = _limit(d1, -dmax, dmax)
+    ty = k[_F0Y] + _round_shift(k[_J] * d0 + k[_J + 1] * d1, _J_SHIFT)
+    tz = k[_F0Z] + _round_shift(k[_J + 2] * d0 + k[_J + 3] * d1, _J_SHIFT)
+    r2 = _round_shift(ty * ty + tz * tz, FORCE_FRAC)
+    if r2 < k[_HYST2]:
+        # hold the forward ring, turn the aft one to the nearest force it can add
+        cf, sf = sincos_bam(u0)
+        to_force = UNIT_FRAC - FORCE_FRAC
+        ey = ty + _round_shift(sf, to_force)
+        ez = tz + _round_shift(cf, to_force)
+        return u0 & _MASK, atan2_bam(-ey, -ez)
+    c = _round_shift((r2 - k[_ONE_RHO2]) * k[_INV2RHO], FORCE_FRAC)
+    c = _limit(c, k[_C_LO], k[_C_HI])
+    s = isqrt((np.int64(1) << (2 * FORCE_FRAC)) - c * c)
+    delta = atan2_bam(s, c)
+    psi = atan2_bam(-_round_shift(k[_RHO] * s, FORCE_FRAC),
+                    (np.int64(1) << FORCE_FRAC) + _round_shift(k[_RHO] * c, FORCE_FRAC))
+    phi = atan2_bam(ty, -tz)
+    # branch +: (psi - phi, + delta); branch -: (-psi - phi, - delta), the exact mirror
+    fp_ = (psi - phi) & _MASK
+    ap_ = (fp_ + delta) & _MASK
+    fm_ = (-psi - phi) & _MASK
+    am_ = (fm_ - delta) & _MASK
+    tp = _travel(_bam_sdiff(fp_, u0), _bam_sdiff(ap_, u1))
+    tm = _travel(_bam_sdiff(fm_, u0), _bam_sdiff(am_, u1))
+    if tm < tp:
+        return fm_, am_
+    return fp_, ap_
+
+
+def polar_constants(a: PolarAllocation) -> np.ndarray:
+    """The integer constants of :func:`allocate_polar_bam` / :func:`equivalent_bam` (J = I)."""
+    rho = a.force_ratio
+    f0 = a.trim_force
+    k = [_q(f0[0], FORCE_FRAC), _q(f0[1], FORCE_FRAC)]
+    k += [_q(v, FORCE_FRAC) for v in (np.eye(2) * 2.0 * math.pi).ravel()]
+    k += [_q(v, _JI_FRAC) for v in (np.eye(2) / (2.0 * math.pi)).ravel()]
+    k += [_q(rho, FORCE_FRAC), _q(1.0 + rho * rho, FORCE_FRAC), _q(1.0 / (2.0 * rho), FORCE_FRAC),
+          -(1 << FORCE_FRAC), 1 << FORCE_FRAC, 1, 0, _q(a.hysteresis ** 2, FORCE_FRAC)]
+    return np.array(k, dtype=np.int64)

@@ -46,6 +46,8 @@ errors). ``n`` states, ``p`` inputs, ``m_g`` measurements in group ``g``::
     force_ratio = 0.94                       # aft / forward pair force
     relative_min_rad = 0.17                  # clamp of |delta_a - delta_f|
     relative_max_rad = 2.97
+    # or, for a force-unit design (inputs: fin force over the forward pair's, trim at Delta = pi):
+    # kind = "polar"; force_ratio = 0.94; hysteresis = 0.1   (flight_controller.allocation.PolarAllocation)
 
     [fixed]                                  # optional; written by dumps, checked on load
     word_bits, accumulator_bits, rounding, overflow, angle    # descriptive
@@ -78,7 +80,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from flight_controller import toml_writer
-from flight_controller.allocation import Allocation, FixedAllocation
+from flight_controller.allocation import Allocation, FixedAllocation, PolarAllocation
 from flight_controller.fixedpoint import (
     BAM_DEVIATION_FORMAT,
     MAX_SHIFT,
@@ -105,6 +107,7 @@ _GROUP_KEYS = ("measurement_names", "units", "rate_hz", "timeout_s", "y_dev_max"
 _TRIM_KEYS = ("x_trim", "u_trim_rad", "y_trim")
 _FLOAT_KEYS = ("A", "B", "K", "C", "L")
 _ALLOCATION_KEYS = ("force_ratio", "relative_min_rad", "relative_max_rad")
+_POLAR_ALLOCATION_KEYS = ("force_ratio", "hysteresis")
 
 
 class GainsError(ValueError):
@@ -251,8 +254,9 @@ class Gains:
     lqr_Q: np.ndarray
     lqr_R: np.ndarray
     created_by: str = "unknown"
-    #: force allocation of the commands (None: the linear law, commands clipped at du_max_rad)
-    allocation: Allocation | None = None
+    #: force allocation of the commands (None: the linear law, commands clipped at du_max_rad);
+    #: PolarAllocation: the inputs are fin forces (normalized by the forward pair's), not ring angles
+    allocation: Allocation | PolarAllocation | None = None
     source: str = field(default="<memory>", compare=False)
 
     def __post_init__(self):
@@ -405,10 +409,12 @@ def from_document(document: Mapping[str, Any], source: str = "<memory>") -> Gain
         created_by=meta["created_by"], source=source,
     )
     if "allocation" in document:  # on the validated trim
-        al = _table(document, "allocation", _ALLOCATION_KEYS, source)
-        values = {k: _number(al[k], f"allocation.{k}", source) for k in _ALLOCATION_KEYS}
+        polar = isinstance(document["allocation"], Mapping) and document["allocation"].get("kind") == "polar"
+        keys = _POLAR_ALLOCATION_KEYS if polar else _ALLOCATION_KEYS
+        al = _table(document, "allocation", keys + (("kind",) if polar else ()), source)
+        values = {k: _number(al[k], f"allocation.{k}", source) for k in keys}
         try:
-            allocation = Allocation(u_trim_rad=tuple(gains.u_trim_rad), **values)
+            allocation = (PolarAllocation if polar else Allocation)(u_trim_rad=tuple(gains.u_trim_rad), **values)
         except ValueError as exc:
             raise _error(source, "allocation", str(exc)) from None
         gains = replace(gains, allocation=allocation)
@@ -547,6 +553,13 @@ def _fixed_document(fixed: FixedGains) -> dict[str, Any]:
     }
 
 
+def _allocation_document(a: Allocation | PolarAllocation) -> dict[str, Any]:
+    if isinstance(a, PolarAllocation):
+        return {"kind": "polar", "force_ratio": a.force_ratio, "hysteresis": a.hysteresis}
+    return {"force_ratio": a.force_ratio, "relative_min_rad": a.relative_min_rad,
+            "relative_max_rad": a.relative_max_rad}
+
+
 def to_document(gains: Gains) -> dict[str, Any]:
     """The gains as a nested dict in the file's layout (float and fixed sections)."""
     return {
@@ -573,10 +586,7 @@ def to_document(gains: Gains) -> dict[str, Any]:
             "C": {g.name: g.C.tolist() for g in gains.groups},
             "L": {g.name: g.L.tolist() for g in gains.groups},
         },
-        **({"allocation": {"force_ratio": gains.allocation.force_ratio,
-                           "relative_min_rad": gains.allocation.relative_min_rad,
-                           "relative_max_rad": gains.allocation.relative_max_rad}}
-           if gains.allocation is not None else {}),
+        **({"allocation": _allocation_document(gains.allocation)} if gains.allocation is not None else {}),
         "fixed": _fixed_document(quantize(gains)),
     }
 

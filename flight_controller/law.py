@@ -16,6 +16,10 @@ With force allocation (the gains file's ``[allocation]``, :mod:`flight_controlle
 step 3 limits ``du*`` to ``+-allocation_du_max_rad`` and turns it into the ring angles that
 produce the force ``F_0 + J du*`` exactly; step 4's ``du`` is then the equivalent linear input of
 the applied angles, ``J^-1 (F(u) - F_0)``, so the prediction sees the force the fins made.
+With the polar allocation of a force-unit design (:class:`flight_controller.allocation.PolarAllocation`, ``[allocation] kind = "polar"``) ``du`` *is*
+the fin force (over the forward pair's), step 3 limits it to +-2 per axis and allocates it from
+the applied angles (both branches, least travel), and step 4 moves both rings together
+(:func:`flight_controller.allocation.coordinated_step_bam`) instead of each the short way.
 
 :class:`FloatLaw` is the float64 reference; :class:`FixedLaw` runs the same law on integers:
 :class:`FixedCore` holds only integers and uses no floating point (Q formats from
@@ -59,6 +63,7 @@ _BAM_MASK = fp.BAM_TURN - 1
 _MODES = tuple(Mode)  # indexed by mode code
 #: Most groups the compiled step handles (its verdicts travel as bit masks of an int64).
 _MAX_GROUPS = 62
+_N_POLAR = alloc.N_POLAR_CONSTANTS  #: length of the polar allocation's constants (the kernel's switch)
 
 
 @dataclass(frozen=True, eq=False)
@@ -234,15 +239,21 @@ class FloatLaw:
                 rejected.append(g.name)
         mode, stale = wd.status(now)
         allocation = g_all.allocation
+        polar = isinstance(allocation, alloc.PolarAllocation)
         if mode is Mode.FAILSAFE:
             target = wrap_angle(g_all.u_trim_rad)
+        elif polar:
+            target = allocation.allocate(-(g_all.K @ x), self._u)
         elif allocation is not None:
             lim = self.params.allocation_du_max_rad
             target = allocation.allocate(np.clip(-(g_all.K @ x), -lim, lim))
         else:
             du_target = np.clip(-(g_all.K @ x), -self.params.du_max_rad, self.params.du_max_rad)
             target = wrap_angle(g_all.u_trim_rad + du_target)
-        self._u = rate_limit_angle(self._u, target, self._step_rad)
+        if polar:
+            self._u = alloc.coordinated_step(self._u, target, self._step_rad)
+        else:
+            self._u = rate_limit_angle(self._u, target, self._step_rad)
         self._du = self._equivalent(self._u)
         self._x = x
         return Command(now, self._u.copy(), fp.rad_to_bam(self._u), mode, x.copy(),
@@ -356,20 +367,28 @@ def _tick(x, du, u, A, B, C, L, K, rows, group_cfg, fuse, dev, cfg, u_trim, fail
     un = np.empty(p, np.int64)
     dun = np.empty(p, np.int64)
     allocate = allocation.shape[0] > 0
+    polar = allocation.shape[0] == _N_POLAR
     targets = np.empty(p, np.int64)
     if allocate and not failsafe:
-        targets[0], targets[1] = alloc.allocate_bam(_clamp(-kx[0], d_lo, d_hi), _clamp(-kx[1], d_lo, d_hi),
-                                                    allocation)
+        if polar:
+            targets[0], targets[1] = alloc.allocate_polar_bam(_clamp(-kx[0], d_lo, d_hi), _clamp(-kx[1], d_lo, d_hi),
+                                                              u[0], u[1], allocation)
+        else:
+            targets[0], targets[1] = alloc.allocate_bam(_clamp(-kx[0], d_lo, d_hi), _clamp(-kx[1], d_lo, d_hi),
+                                                        allocation)
     else:
         for i in range(p):
             target_dev = np.int64(0)
             if not failsafe:
                 target_dev = _clamp(_clamp(-kx[i], d_lo, d_hi), -du_max, du_max)
             targets[i] = (u_trim[i] + target_dev) & _BAM_MASK
-    for i in range(p):
-        step = _clamp(_bam_diff(targets[i], u[i]), -max_step, max_step)
-        un[i] = (u[i] + step) & _BAM_MASK
-        dun[i] = _bam_diff(un[i], u_trim[i])
+    if polar:
+        un[0], un[1] = alloc.coordinated_step_bam(u[0], u[1], targets[0], targets[1], max_step)
+    else:
+        for i in range(p):
+            step = _clamp(_bam_diff(targets[i], u[i]), -max_step, max_step)
+            un[i] = (u[i] + step) & _BAM_MASK
+            dun[i] = _bam_diff(un[i], u_trim[i])
     if allocate:
         dun[0], dun[1] = alloc.equivalent_bam(un[0], un[1], allocation, d_lo, d_hi)
     return xn, un, dun
@@ -449,8 +468,10 @@ class FixedCore:
         self._u_trim = fixed.u_trim_bam
         self._du_max = int(fp.quantize(params.du_max_rad / TWO_PI, fixed.du_fmt))
         #: allocation constants (empty: the linear law); integers, set up here from floats once
+        limit = alloc.POLAR_DU_MAX if fixed.allocation is not None and fixed.allocation.polar \
+            else params.allocation_du_max_rad
         self._allocation = (np.zeros(0, np.int64) if fixed.allocation is None else fixed.allocation.with_limit(
-            int(fp.quantize(params.allocation_du_max_rad / TWO_PI, fixed.du_fmt))))
+            int(fp.quantize(limit / TWO_PI, fixed.du_fmt))))
         self._max_step = int(fp.quantize(params.slew_rate_dps / 360.0 * gains.dt_s, fixed.du_fmt))
         self._n, self._p = gains.n_states, gains.n_inputs
         self._watchdog = _make_watchdog(gains, params.failsafe_timeout_s)
@@ -619,13 +640,21 @@ class FixedCore:
         mode, stale = wd.status(now)
         if mode is Mode.FAILSAFE:
             target = fp.bam_add(self._u_trim, np.zeros(self._p, dtype=np.int64))
+        elif self._allocation.size == _N_POLAR:
+            d = fp.neg(fp.matvec(self._K, x, xf, duf), duf)
+            target = np.array(alloc.allocate_polar_bam(int(d[0]), int(d[1]), int(self._u[0]), int(self._u[1]),
+                                                       self._allocation), dtype=np.int64)
         elif self._allocation.size:
             d = fp.neg(fp.matvec(self._K, x, xf, duf), duf)
             target = np.array(alloc.allocate_bam(int(d[0]), int(d[1]), self._allocation), dtype=np.int64)
         else:
             du_target = np.clip(fp.neg(fp.matvec(self._K, x, xf, duf), duf), -self._du_max, self._du_max)
             target = fp.bam_add(self._u_trim, du_target)
-        self._u = fp.rate_limit_bam(self._u, target, self._max_step)
+        if self._allocation.size == _N_POLAR:
+            self._u = np.array(alloc.coordinated_step_bam(int(self._u[0]), int(self._u[1]), int(target[0]),
+                                                          int(target[1]), self._max_step), dtype=np.int64)
+        else:
+            self._u = fp.rate_limit_bam(self._u, target, self._max_step)
         self._du = self._equivalent(self._u)
         self._x = x
         return RawCommand(now, self._u.copy(), mode, x.copy(), tuple(used), stale, tuple(rejected))

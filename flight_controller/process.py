@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import os
 import signal
+import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -231,12 +232,16 @@ class ControllerProcess:
         self.side.warm_up()
         freeze_setup()  # before the plant's clock starts
         self.meet()
+        sys.stderr.write(f"controller: met the plant: running ({self.opt.mode})\n")
+        sys.stderr.flush()
         if self.opt.mode == "lockstep":
             self._lockstep()
         else:
             self._realtime()
-        self.heartbeat(self._last_tick_ns, State.POWEROFF)
+        # no command may follow the POWEROFF beat: the plant counts what came before it
+        # (plant.process.PlantProcess._commands_after_end)
         self.pub_cmd.stop()
+        self.heartbeat(self._last_tick_ns, State.POWEROFF)
         return self.report(time.perf_counter() - t0)
 
     def _lost(self, t_ns: int, what: str) -> None:

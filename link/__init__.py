@@ -6,6 +6,8 @@ mapping, :class:`~link.messages.Encoder`, checking :class:`~link.messages.Decode
 :mod:`link.keys` (Zenoh key names), :mod:`link.impairments` (seeded latency, jitter, loss,
 reordering and duplication), :mod:`link.transport` (Zenoh sessions from explicit endpoints,
 publishers, subscribers with receive stamps, impaired publishing in wall time) and
-:mod:`link.router` (a Zenoh router for two-host runs, ``drogue-hil router``). Nothing here imports ``plant``, ``flight_controller``, ``telemetry``
+:mod:`link.router` (a Zenoh router for two-host runs, ``drogue-hil router``), :mod:`link.geodetic`
+(tanker axes to latitude, longitude, altitude) and :mod:`link.gcs` (an output-only MAVLink stream
+for a ground station, ``--gcs``). Nothing here imports ``plant``, ``flight_controller``, ``telemetry``
 or the orchestration package.
 """

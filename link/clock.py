@@ -154,6 +154,27 @@ def freeze_setup() -> None:
     gc.freeze()
 
 
+_HELD_FROZEN = False
+
+
+def hold_frozen() -> None:
+    """Collect and freeze this process's heap for good (a worker that runs many loops).
+
+    :func:`gc_quiet` then knows the heap is frozen without asking ``gc.get_freeze_count()``,
+    which walks every frozen object (16 ms per call with a simulation's 2e5 objects frozen).
+    """
+    global _HELD_FROZEN
+    freeze_setup()
+    _HELD_FROZEN = True
+
+
+def release_frozen() -> None:
+    """Undo :func:`hold_frozen`: the whole heap back in the collector's view."""
+    global _HELD_FROZEN
+    _HELD_FROZEN = False
+    gc.unfreeze()
+
+
 @contextlib.contextmanager
 def gc_quiet(freeze: bool = False):
     """No cyclic garbage collection in the body: a loop.
@@ -167,7 +188,7 @@ def gc_quiet(freeze: bool = False):
     before. Re-entrant and exception-safe: the collector is re-enabled only if it was on.
     """
     was_enabled = gc.isenabled()
-    was_frozen = gc.get_freeze_count() > 0
+    was_frozen = _HELD_FROZEN or gc.get_freeze_count() > 0
     if freeze:
         freeze_setup()
     gc.disable()
@@ -197,13 +218,17 @@ class Pacer:
         Lateness counted as a deadline miss.
     warmup_ns : int
         Misses before this bench time count as start-up misses.
+    clock, sleep : callable, optional
+        The monotonic clock (ns) and the sleep (s) it paces on; ``time.monotonic_ns`` and
+        ``time.sleep`` unless a test drives it with a simulated clock.
 
     A loop that falls more than a period behind does not burst through the missed iterations:
     :meth:`wait` returns the newest instant already past and the caller catches up at once.
     """
 
     def __init__(self, period_ns: int, epoch_ns: int, *, spin_ns: int = 300_000, phase_ns: int = 0,
-                 miss_ns: int | None = None, warmup_ns: int = 100_000_000):
+                 miss_ns: int | None = None, warmup_ns: int = 100_000_000,
+                 clock: Callable[[], int] = time.monotonic_ns, sleep: Callable[[float], object] = time.sleep):
         if period_ns <= 0:
             raise ValueError(f"period_ns must be > 0, got {period_ns}")
         self.period_ns = int(period_ns)
@@ -212,12 +237,13 @@ class Pacer:
         self.phase_ns = int(phase_ns)
         self.stats = LoopStats(self.period_ns, int(miss_ns if miss_ns is not None else period_ns), int(warmup_ns),
                                self.epoch_ns)
-        self._k = max((time.monotonic_ns() - self.epoch_ns - self.phase_ns) // self.period_ns, -1)
+        self._now, self._sleep = clock, sleep
+        self._k = max((clock() - self.epoch_ns - self.phase_ns) // self.period_ns, -1)
         self._last_wake: int | None = None
 
     def bench_ns(self) -> int:
         """Bench time now, ns (may be negative before the epoch)."""
-        return time.monotonic_ns() - self.epoch_ns
+        return self._now() - self.epoch_ns
 
     def wait(self, early: Callable[[], object] | None = None, early_ns: int = 0) -> int:
         """Sleep and spin until the next deadline; return the bench time to catch up to, ns.
@@ -232,18 +258,19 @@ class Pacer:
         """
         self._k += 1
         deadline = self.epoch_ns + self.phase_ns + self._k * self.period_ns
-        now = time.monotonic_ns()
+        clock, sleep = self._now, self._sleep
+        now = clock()
         if early is not None and now < deadline:
             ahead = deadline - early_ns - now
             if ahead > 0:
-                time.sleep(ahead * 1e-9)
+                sleep(ahead * 1e-9)
             early()
-            now = time.monotonic_ns()
+            now = clock()
         if now < deadline:
             sleep_ns = deadline - self.spin_ns - now
             if sleep_ns > 0:
-                time.sleep(sleep_ns * 1e-9)
-            while (now := time.monotonic_ns()) < deadline:
+                sleep(sleep_ns * 1e-9)
+            while (now := clock()) < deadline:
                 pass
         lateness = now - deadline
         self.stats.add(lateness, None if self._last_wake is None else now - self._last_wake,

@@ -22,7 +22,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .dynamics import rhs
-from .environment import sample_steady_fields
+from .environment import ON_HELD, sample_steady_fields
 from .fins.servo import servo_step
 from .fins.table import FinTableArrays, fin_coefficients
 from .integrator import rk4_combine, rk4_stage_state
@@ -162,7 +162,7 @@ def advance_with_fins(y, t_ns, dt_ns, n_steps, quat_index, model, env, fin_coef,
     rows = 0
     for s in range(n_steps):
         t = t_ns * 1e-9
-        if env.on[3] != 0:
+        if env.on[ON_HELD] != 0:
             for i in range(n):
                 for k in range(3):
                     work.P[i + 1, k] = y[3 * i + k] + h * y[3 * n + 3 * i + k]

@@ -11,7 +11,7 @@ import numpy as np
 from .jit import borrowing_kernel, kernel
 
 from .drogue import aero_loads, dcm_from_quat, quat_derivative, rigid_body_rate_derivative
-from .environment import air_velocity
+from .environment import air_velocity, drogue_air_velocity
 from .hose import link_geometry_and_drag, node_accelerations, node_forces, solve_tensions
 
 
@@ -49,8 +49,9 @@ def rhs(t_s, y, ydot, model, env, fin_coef, work):
     q = y[6 * n: 6 * n + 4]
     w_B = y[6 * n + 4: 6 * n + 7]
     dcm_from_quat(q, work.C_TB)
+    drogue_air_velocity(env, t_s, P, W, work.v_rel_T)
     for k in range(3):
-        work.v_rel_T[k] = W[n, k] - V[n, k]
+        work.v_rel_T[k] = work.v_rel_T[k] - V[n, k]
     aero_loads(work.C_TB, work.v_rel_T, w_B, model.rho, model.aero_model, model.cds, model.s_ref,
                model.c_ref, model.coef, fin_coef, work.F_aero_T, work.M_aero_B, work.alpha_beta)
 

@@ -17,6 +17,11 @@ Two ways to evaluate the steady fields, one code path:
   order). The mesh walks cost four times less; over the 7 s combined run at a 2.5 ms step the
   drogue path differs from the per-stage one by 9 micrometres (``tests/test_plant_convergence.py``).
   The gust is evaluated per stage in both modes.
+
+Gust scope (``make_environment(gust_scope=...)``): "hose_and_drogue" adds the gust at every node
+(the default); "drogue" adds it to the drogue's aerodynamics only (:func:`drogue_air_velocity`),
+the hose nodes then see the mean flow (freestream plus steady fields). The two readings of the
+paper's "superimposed on the freestream flow experienced by the drogue and hose" (docs/parameters.md).
 """
 
 from __future__ import annotations
@@ -27,10 +32,16 @@ import numpy as np
 
 from .flowfield.walk import FieldArrays, no_field_arrays, sample_batch
 from .jit import inline_kernel, kernel
-from .turbulence import GustTrack, gust_batch, no_turbulence_track
+from .turbulence import GustTrack, gust_at, gust_batch, no_turbulence_track
 
 # Receiver path layout: p0 (3), velocity (3), start time s, stop time s.
 RX_P0, RX_V, RX_T_START, RX_T_STOP = 0, 3, 6, 7
+
+# Switches in ``Environment.on``: wake, bow wave, turbulence, steady fields held per step, and the
+# gust acting on the drogue alone (the hose then sees the mean flow).
+ON_WAKE, ON_BOW, ON_GUST, ON_HELD, ON_GUST_DROGUE_ONLY = 0, 1, 2, 3, 4
+N_SWITCHES = 5
+GUST_SCOPES = ("hose_and_drogue", "drogue")
 
 
 class Environment(NamedTuple):
@@ -42,7 +53,8 @@ class Environment(NamedTuple):
     receiver : (8,) approach: p_R(t) = p0 + v * clamp(t - t_start, 0, t_stop - t_start), m, tanker
         axes; the bow wave acts from t_start on.
     gust : GustTrack.
-    on : (4,) int64 flags for wake, bow wave, turbulence, and steady fields held per step.
+    on : (5,) int64 switches (``ON_*``): wake, bow wave, turbulence, steady fields held per step,
+        gust on the drogue only.
     scratch : (2, K, 3) work rows for K points (receiver-frame queries, one source's samples).
     held : (K, 3) steady perturbation (wake + bow wave) sampled for the current step, m/s.
     p_R_T : (3,) scratch for the receiver position, m.
@@ -71,10 +83,19 @@ def make_environment(
     bow_w_inf=None,
     receiver=None,
     gust: GustTrack | None = None,
+    gust_scope: str = "hose_and_drogue",
 ) -> Environment:
-    """Assemble an :class:`Environment` for ``n_points`` lookup points (hose nodes incl. the tow point)."""
+    """Assemble an :class:`Environment` for ``n_points`` lookup points (hose nodes incl. the tow point).
+
+    ``gust_scope``: "hose_and_drogue" (the gust at every node) or "drogue" (on the drogue's
+    aerodynamics only; the hose sees the mean flow), see the module notes.
+    """
+    if gust_scope not in GUST_SCOPES:
+        raise ValueError(f"gust_scope must be one of {', '.join(GUST_SCOPES)}, got {gust_scope!r}")
     w_inf_T = np.asarray(w_inf_T, dtype=float).reshape(3).copy()
-    on = np.array([wake is not None, bow is not None, gust is not None, 0], dtype=np.int64)
+    on = np.zeros(N_SWITCHES, dtype=np.int64)
+    on[ON_WAKE], on[ON_BOW], on[ON_GUST] = wake is not None, bow is not None, gust is not None
+    on[ON_GUST_DROGUE_ONLY] = gust_scope == "drogue"
     rx = np.zeros(8) if receiver is None else np.asarray(receiver, dtype=float).reshape(8).copy()
     return Environment(
         w_inf_T=w_inf_T,
@@ -94,7 +115,7 @@ def make_environment(
 def hold_steady_fields(env: Environment) -> Environment:
     """A copy of ``env`` whose steady fields are sampled once per step (module notes)."""
     on = env.on.copy()
-    on[3] = 1
+    on[ON_HELD] = 1
     return env._replace(on=on, scratch=env.scratch.copy(), held=env.held.copy(), p_R_T=env.p_R_T.copy())
 
 
@@ -126,12 +147,12 @@ def steady_perturbation(env, t_s, P, hints, W):
     K = P.shape[0]
     outside = 0
     S = env.scratch[1, :K]
-    if env.on[0] != 0:
+    if env.on[ON_WAKE] != 0:
         outside += sample_batch(env.wake, P, hints[0], S)
         for i in range(K):
             for k in range(3):
                 W[i, k] += S[i, k] - env.wake_w_inf_T[k]
-    if env.on[1] != 0 and t_s >= env.receiver[RX_T_START]:
+    if env.on[ON_BOW] != 0 and t_s >= env.receiver[RX_T_START]:
         Q = env.scratch[0, :K]
         p_R = env.p_R_T
         receiver_position(env.receiver, t_s, p_R)
@@ -161,23 +182,41 @@ def air_velocity(env, t_s, P, hints, W):
     """Air velocity W (K, 3), m/s, at points P (K, 3), m (tanker axes), at time t_s.
 
     ``hints`` (2, K) int64 holds the warm-start cells of the wake and bow-wave walks (-1: cold).
-    Returns the number of lookups that fell outside a mesh (they get the freestream).
+    Returns the number of lookups that fell outside a mesh (they get the freestream). With the
+    drogue-only gust scope W carries no gust: the drogue's own air is :func:`drogue_air_velocity`.
     """
     K = P.shape[0]
     for i in range(K):
         for k in range(3):
             W[i, k] = env.w_inf_T[k]
     outside = 0
-    if env.on[3] != 0:
+    if env.on[ON_HELD] != 0:
         for i in range(K):
             for k in range(3):
                 W[i, k] += env.held[i, k]
     else:
         outside += steady_perturbation(env, t_s, P, hints, W)
     S = env.scratch[1, :K]
-    if env.on[2] != 0:
+    if env.on[ON_GUST] != 0 and env.on[ON_GUST_DROGUE_ONLY] == 0:
         gust_batch(env.gust, t_s, P[:, 0], S)
         for i in range(K):
             for k in range(3):
                 W[i, k] += S[i, k]
     return outside
+
+
+@inline_kernel
+def drogue_air_velocity(env, t_s, P, W, out):
+    """Air velocity at the drogue (the last point of P), m/s, into ``out`` (3,).
+
+    ``W`` is what :func:`air_velocity` gave for P; its last row, plus the gust there when the gust
+    acts on the drogue alone (one lookup instead of one per node).
+    """
+    n = P.shape[0] - 1
+    for k in range(3):
+        out[k] = W[n, k]
+    if env.on[ON_GUST] != 0 and env.on[ON_GUST_DROGUE_ONLY] != 0:
+        u, v, w = gust_at(env.gust, t_s, P[n, 0])
+        out[0] += u
+        out[1] += v
+        out[2] += w

@@ -25,7 +25,7 @@ from scipy.optimize import fsolve, root
 
 from .drogue import AERO_COEFFICIENTS, aero_loads, dcm_from_quat, quat_from_euler, quat_to_euler
 from .dynamics import rhs
-from .environment import air_velocity
+from .environment import air_velocity, drogue_air_velocity
 from .hose import bending_forces, link_drag
 from .model import HoseDrogueModel, make_work, pack_state
 
@@ -169,14 +169,16 @@ def solve_equilibrium(
     last_change = math.inf
     q_TB = np.array([1.0, 0.0, 0.0, 0.0])
     alpha = beta = 0.0
+    w_drogue = np.zeros(3)
     for it in range(1, max_iterations + 1):
         air_velocity(env, t_s, P, hints, W)
+        drogue_air_velocity(env, t_s, P, W, w_drogue)  # W[n], plus a drogue-only gust
         Fb[:] = 0.0
         if model.bend_on:
             seg = P[1:] - P[:-1]
             lengths = np.linalg.norm(seg, axis=1)
             bending_forces(lengths, seg / lengths[:, None], model.ei, Fb)
-        q_TB, F_dro, alpha, beta = trim_drogue(model, W[n], fin_coef_fn)
+        q_TB, F_dro, alpha, beta = trim_drogue(model, w_drogue, fin_coef_fn)
         newP = np.empty_like(P)
         newP[n] = P[n]
         carried = np.zeros(3)  # t_(i+1) n_(i+1)

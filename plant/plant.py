@@ -12,8 +12,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .actuators import MOTION_COLUMNS, FinActuators, advance_with_fins, plant_steps
-from .environment import sample_steady_fields
+from .environment import ON_GUST, ON_GUST_DROGUE_ONLY, ON_HELD, sample_steady_fields
 from .fins.table import fin_coefficients
+from .turbulence import gust_at
 from .dynamics import link_length_error, rhs
 from .model import HoseDrogueModel, Work, make_work, unpack_state
 
@@ -78,7 +79,7 @@ class Plant:
         # are only ever written in place)
         self._drogue_motion = (self.y[3 * n - 3: 3 * n], self.work.A[n], self.y[6 * n: 6 * n + 4],
                                self.y[6 * n + 4: 6 * n + 7])
-        if env.on[3]:
+        if env.on[ON_HELD]:
             self.work.P[1:] = self.y[: 3 * model.n].reshape(model.n, 3)
             self.work.P[0] = model.p0_T
             self.work.out_of_mesh[0] += sample_steady_fields(env, self.t_ns * 1e-9, self.work.P, self.work.hints)
@@ -106,7 +107,7 @@ class Plant:
     def advance(self, n_steps: int = 1) -> None:
         """Integrate ``n_steps`` steps of ``dt_ns``."""
         if self.actuators is None:
-            if self.env.on[3]:
+            if self.env.on[ON_HELD]:
                 raise ValueError("steady fields held per step need the actuator path (Plant with actuators)")
             t_ns = plant_steps(self.y, self.t_ns, self.dt_ns, int(n_steps), 6 * self.model.n,
                                self.model, self.env, self.fin_coef, self.work, self._stages)
@@ -182,11 +183,21 @@ class Plant:
         return Truth(
             t_ns=self.t_ns, p_D_T=P[-1].copy(), v_D_T=V[-1].copy(), q_TB=q.copy(), w_B=w.copy(),
             alpha_beta_rad=wk.alpha_beta.copy(), nodes_T=wk.P.copy(), tension_n=wk.tension.copy(),
-            F_aero_T=wk.F_aero_T.copy(), M_aero_B=wk.M_aero_B.copy(), w_air_D_T=wk.W[n].copy(),
+            F_aero_T=wk.F_aero_T.copy(), M_aero_B=wk.M_aero_B.copy(), w_air_D_T=self._drogue_air(),
             a_D_T=wk.A[n].copy(),
             fin_rad=(self.actuators.angle_rad.copy() if self.actuators is not None else np.zeros(2)),
             fin_coef=self.fin_coef.copy(),
         )
+
+
+    def _drogue_air(self) -> np.ndarray:
+        """Air velocity at the drogue, tanker axes, m/s: the node's, plus the gust when the gust acts
+        on the drogue alone (the hose's nodes then carry none)."""
+        w = self.work.W[self.model.n].copy()
+        env = self.env
+        if env.on[ON_GUST] and env.on[ON_GUST_DROGUE_ONLY]:
+            w += gust_at(env.gust, self.t_ns * 1e-9, self.work.P[self.model.n, 0])
+        return w
 
 
 # ``every_ns`` of a call that samples nothing on the way (no step ends at a multiple of it)

@@ -103,8 +103,9 @@ class _Stop:
 class PlantProcess:
     """The plant side wired to Zenoh: publishers, the command subscriber, the two loops."""
 
-    def __init__(self, side, session, keys: Keys, signing_key: SigningKey, options: PlantLinkOptions):
+    def __init__(self, side, session, keys: Keys, signing_key: SigningKey, options: PlantLinkOptions, gcs=None):
         self.side = side
+        self.gcs = gcs  # link.gcs.GcsStream or None: a ground station's copy of the truth (output only)
         self.keys = keys
         self.opt = options
         self.enc = Encoder(PLANT)
@@ -145,7 +146,11 @@ class PlantProcess:
         self.frames_sent = 0
         self.records_sent = 0
         self.controller_alive = True
-        self.controller_lost_at_ns: int | None = None
+        self.controller_done = False  # its POWEROFF heartbeat has arrived
+        self.controller_lost_at_ns: int | None = None  # bench time of its last accepted command
+        self.controller_lost_declared_at_ns: int | None = None  # bench time the plant gave up on it
+        self._last_command_ns = 0  # bench time at which the last valid command was taken in
+        self.commands_after_end = 0  # commands that arrived after the last step, before its POWEROFF
         self.command_latency_ns: list[int] = []
         self.applied_t_ns: list[int] = []  # realtime: tick stamp of each applied command
         self.applied_after_ns: list[int] = []  # ... and how long after that tick it took effect
@@ -190,6 +195,8 @@ class PlantProcess:
 
     def publish_outputs(self) -> None:
         recs, truths, events = self.side.take_outputs()
+        if self.gcs is not None:
+            self.gcs.offer(truths, recs)  # a time check and a queue append, never a wait
         for t in truths:
             self.pub_truth.put(self.enc.encode(t))
         for r in recs:
@@ -200,14 +207,43 @@ class PlantProcess:
 
     def _controller_heard(self) -> None:
         for r in self.sub_hb.drain():
-            if self.dec_hb.decode(r.payload) is not None:
+            hb = self.dec_hb.decode(r.payload)
+            if hb is not None:
                 self._last_controller_ns = r.receive_ns
+                if hb.state is State.POWEROFF:
+                    self.controller_done = True
+
+    def _commands_after_end(self) -> None:
+        """After the plant's POWEROFF: take in what the controller sent before it saw it.
+
+        The controller stops its command publisher and then sends its own POWEROFF heartbeat on
+        the same link; Zenoh hands both to this process in order on one receive thread, so once
+        that heartbeat is here every command sent before it is in the command queue. Those are
+        counted (``commands.after_end``) and not applied, so the link counts reconcile exactly:
+        sent = received + injected lost + in flight at the controller's stop. Bounded by
+        ``peer_timeout_s``; a controller already lost is not waited for.
+        """
+        deadline = time.monotonic() + self.opt.peer_timeout_s
+        while self.controller_alive:
+            self._controller_heard()
+            for r in self.sub_cmd.drain():  # after the heartbeats: see above
+                if self._decode_command(r.payload) is not None:
+                    self.commands_after_end += 1
+            if self.controller_done:
+                return
+            if time.monotonic() > deadline:
+                self.event(self.side.t_ns, "warning", f"plant: the controller's POWEROFF did not come within "
+                           f"{self.opt.peer_timeout_s:g} s of the end: commands still on the way count as lost")
+                return
+            time.sleep(0.002)  # polling two queues, bounded by the deadline above
 
     def _decode_command(self, payload: bytes) -> FinCommand | None:
         before = self.dec_cmd.stats.rejected_security
         cmd = self.dec_cmd.decode(payload)
         if cmd is None and self.dec_cmd.stats.rejected_security > before:
             self.event(self.side.t_ns, "warning", "plant: rejected a fin command that failed authentication")
+        if cmd is not None:
+            self._last_command_ns = self.side.t_ns
         return cmd
 
     def _periodic(self, t_ns: int, state: State = State.ACTIVE) -> None:
@@ -278,6 +314,7 @@ class PlantProcess:
         self.heartbeat(t_end, State.POWEROFF)
         for p in self.pubs.values():
             p.stop()
+        self._commands_after_end()
         return self.report(time.perf_counter() - t0, loop_wall)
 
     def _lockstep(self) -> None:
@@ -310,7 +347,8 @@ class PlantProcess:
             r = self.sub_cmd.recv(timeout_s=max(deadline - time.monotonic(), 0.0))
             if r is None:
                 self.controller_alive = False
-                self.controller_lost_at_ns = t_k
+                self.controller_lost_at_ns = self._last_command_ns
+                self.controller_lost_declared_at_ns = t_k
                 self.event(t_k, "error", f"plant: no command from the controller for {wait_s:g} s: "
                            "controller lost, flying on in fail-safe")
                 return
@@ -362,7 +400,8 @@ class PlantProcess:
                 self._controller_heard()
                 if self.controller_alive and time.monotonic_ns() - self._last_controller_ns > peer_ns:
                     self.controller_alive = False
-                    self.controller_lost_at_ns = side.t_ns
+                    self.controller_lost_at_ns = self._last_command_ns
+                    self.controller_lost_declared_at_ns = side.t_ns
                     self.event(side.t_ns, "error", f"plant: no heartbeat from the controller for "
                                f"{self.opt.peer_timeout_s:g} s: controller lost, flying on in fail-safe")
         if self.stop.event.is_set():
@@ -384,6 +423,8 @@ class PlantProcess:
             "loop": self.loop_stats.as_dict() if self.loop_stats is not None else None,
             "deadline_misses": self.loop_stats.misses if self.loop_stats is not None else 0,
             "controller_lost_at_s": None if self.controller_lost_at_ns is None else self.controller_lost_at_ns * 1e-9,
+            "controller_lost_declared_at_s": (None if self.controller_lost_declared_at_ns is None
+                                              else self.controller_lost_declared_at_ns * 1e-9),
             "stopped_by": self.stop.reason,
             "sensor_frames": {"offered": side.up.stats.sent,
                               "lost_injected": side.up.stats.lost + up_lost_wall,
@@ -394,6 +435,7 @@ class PlantProcess:
             "down_injected": side.down.stats.as_dict(),
             "command_latency_ms": percentiles_ms(self.command_latency_ns),
             "command_applied_ms": percentiles_ms(self.applied_after_ns),
+            "commands_after_end": self.commands_after_end,
             "decoder": self.dec_cmd.stats.as_dict(),
             "rejected_commands": self.dec_cmd.stats.rejected_security,
             "malformed_commands": self.dec_cmd.stats.malformed,

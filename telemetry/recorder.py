@@ -3,9 +3,11 @@
 :class:`Recorder` knows nothing of Zenoh. A transport callback hands it raw payloads with
 :meth:`Recorder.on_payload` (an append under a lock, safe from any thread); :meth:`Recorder.flush`
 decodes what is buffered and logs it column-wise with ``send_columns`` (one Rerun chunk per entity
-per flush, never one ``rr.log`` per sample), writes the MAVLink frames to the ``.tlog`` and pushes
-both files to the OS, so a crash loses at most what arrived since the last flush.
-:func:`main` is the recorder process (``drogue-hil record``). Entity paths: :mod:`telemetry.scene`.
+per flush, never one ``rr.log`` per sample), writes the MAVLink frames to the ``.tlog`` (made true
+to common.xml and stamped on the run's clock, :class:`telemetry.tlog.RunTlog`: sim time in
+lockstep, from the mode and geodetic origin in ``run_info``) and pushes both files to the OS, so a
+crash loses at most what arrived since the last flush. :func:`main` is the recorder process
+(``drogue-hil record``). Entity paths: :mod:`telemetry.scene`.
 
 What is decoded how:
 
@@ -15,7 +17,9 @@ What is decoded how:
   signing key. Nothing is dropped as stale: the recorder logs what arrived, duplicates included
   (counted in the decoder's statistics). Rejected frames are counted per reason and reported as
   one warning per key and flush in ``events``.
-* ``telemetry/*``: :func:`link.records.decode`; a record's *kind* decides where it goes.
+* ``telemetry/*``: :func:`link.records.decode`; a record's *kind* decides where it goes. The plant
+  records' fin command and angle also go, in degrees and unwrapped, to ``fins/*``
+  (:mod:`telemetry.angles`).
 """
 
 from __future__ import annotations
@@ -40,6 +44,7 @@ import numpy as np
 import rerun as rr
 
 from link import records
+from link.geodetic import GeodeticOrigin
 from link.keys import Keys
 from link.messages import Decoder, DecodeStats, Stream
 from link.samples import PLANT, State
@@ -47,8 +52,9 @@ from link.signing import DEFAULT_KEY_ENV, SigningKey, SigningKeyError
 from link.transport import by_msg_id, frame_msg_id, split_frames
 
 from . import scene
+from .angles import fin_pair_deg
 from .blueprint import default_blueprint
-from .tlog import TlogWriter
+from .tlog import RunTlog
 
 APPLICATION_ID = "drogue-hil"
 _STREAM_OF_KEY = {"sensors/imu": Stream.IMU, "sensors/attitude": Stream.ATTITUDE, "sensors/dgps": Stream.DGPS,
@@ -172,6 +178,8 @@ class Recorder:
         self._named: set[str] = set()
         self._said: set[str] = set()
         self._events = _Columns()
+        self._fins = _Columns()  # (commanded, achieved) fin angles of the plant records of a flush
+        self._fins_last: tuple[np.ndarray, np.ndarray] | None = None  # last drawn, deg (continuity)
         self._max_t_ns = 0
         self.samples_logged = 0
         self.flush_s: list[float] = []
@@ -186,7 +194,7 @@ class Recorder:
         self._rec.log(scene.RECORDER_INFO, rr.AnyValues(recorder_json=json.dumps(
             {"wall_offset_ns": self.wall_offset_ns, "receive_clock": "CLOCK_MONOTONIC + wall_offset_ns"})),
             static=True)
-        self._tlog = TlogWriter(tlog_path) if tlog_path is not None else None
+        self._tlog = RunTlog(tlog_path) if tlog_path is not None else None
         if key is None:
             self._say_once("no-key", "warning", "recorder: no signing key given: fin commands (cmd/fins) are "
                            "counted and written to the .tlog but not decoded")
@@ -226,6 +234,7 @@ class Recorder:
                     st.rejected += 1
                     st.reasons[f"internal:{type(e).__name__}"] += 1
             n = self._send(rows, strips, drogue, receiver)
+            n += self._send_fins()
             self._report_rejections(rejected_before, batch[-1][2] if batch else time.monotonic_ns())
             n += self._send_events()
             self._rec.flush()
@@ -262,7 +271,7 @@ class Recorder:
                 self._write_tlog(payload, recv_ns)  # a genuine frame on the wire, just not admitted
             return
         st.decoded += 1
-        self._write_tlog(payload, recv_ns)
+        self._write_tlog(payload, recv_ns, sample.t_ns)
         self._max_t_ns = max(self._max_t_ns, sample.t_ns)
         for f in dataclasses.fields(sample):
             if f.name in ("t_ns", "component"):
@@ -298,7 +307,7 @@ class Recorder:
             self._event(r.t_ns, recv_ns, str(m.get("level", "info")), f"[{m.get('source', '?')}] {m.get('text', '')}")
             return
         if r.kind == "run_info":
-            self._run_info(r)
+            self._run_info(r, recv_ns)
             return
         self._max_t_ns = max(self._max_t_ns, r.t_ns)
         if r.kind == "plant":
@@ -313,6 +322,9 @@ class Recorder:
             pr = r.fields.get(scene.RECEIVER_POSITION)
             if pr is not None and pr.shape == (3,):
                 receiver.add(r.t_ns, recv_ns, pr)
+            cmd, ach = r.fields.get(scene.FIN_COMMAND), r.fields.get(scene.FIN_ANGLE)
+            if cmd is not None and ach is not None and cmd.shape == ach.shape == (2,):
+                self._fins.add(r.t_ns, recv_ns, (cmd, ach))
         elif r.kind == "controller":
             base = "controller"
         elif r.kind == "link":
@@ -330,9 +342,11 @@ class Recorder:
                 continue  # the hose is drawn in world/hose
             rows[f"{base}/{fname}"].add(r.t_ns, recv_ns, v.reshape(-1) if v.ndim > 1 else v)
 
-    def _run_info(self, r: records.Record) -> None:
+    def _run_info(self, r: records.Record, recv_ns: int) -> None:
         info = {"t_ns": r.t_ns, "fields": {k: _jsonable(v) for k, v in r.fields.items()}, "meta": _jsonable(r.meta)}
         self.run_info = info
+        if self._tlog is not None:
+            self._tlog.start(r.meta.get("mode"), self._origin(r.meta), recv_ns + self.wall_offset_ns)
         plain = {k: v for k, v in r.meta.items() if isinstance(v, str | int | float | bool)}
         fields = {k: np.atleast_1d(v) for k, v in r.fields.items()}
         self._rec.log("run_info", rr.AnyValues(run_info_json=json.dumps(info), **plain, **fields), static=True)
@@ -340,10 +354,20 @@ class Recorder:
         self._rec.log("run_info/summary", rr.TextDocument("# Run\n" + "\n".join(lines), media_type="text/markdown"),
                       static=True)
 
+    def _origin(self, meta: dict) -> GeodeticOrigin:
+        """The run's geodetic origin (run_info ``geodetic_origin``), else the default (said once)."""
+        try:
+            return GeodeticOrigin.from_list(meta["geodetic_origin"])
+        except (KeyError, TypeError, ValueError):
+            origin = GeodeticOrigin()
+            self._say_once("no-origin", "info", "recorder: run_info names no valid geodetic_origin: the .tlog "
+                           f"places the tanker at the default {origin.as_list()} (lat, lon deg, alt m)")
+            return origin
+
     # logging helpers ------------------------------------------------------------------------------
-    def _write_tlog(self, frame: bytes, recv_ns: int) -> None:
+    def _write_tlog(self, frame: bytes, recv_ns: int, t_ns: int | None = None) -> None:
         if self._tlog is not None:
-            self._tlog.write(frame, max(0, (recv_ns + self.wall_offset_ns) // 1000))
+            self._tlog.write(frame, recv_ns + self.wall_offset_ns, t_ns)
 
     def _event(self, t_ns: int, recv_ns: int, level: str, text: str) -> None:
         self._events.add(t_ns, recv_ns, (_TEXT_LEVEL.get(level, level.upper()), text))
@@ -425,6 +449,24 @@ class Recorder:
                                            scalars=np.array([[st.frames, st.decoded, st.rejected, lost]], dtype=float)))
         return n
 
+    def _send_fins(self) -> int:
+        """``fins/forward_deg`` and ``fins/aft_deg``: commanded and achieved, unwrapped, in degrees,
+        continuous across flushes (:func:`telemetry.angles.fin_pair_deg`)."""
+        c, self._fins = self._fins, _Columns()
+        if not c.values:
+            return 0
+        cmd, ach = fin_pair_deg(np.asarray([v[0] for v in c.values]), np.asarray([v[1] for v in c.values]),
+                                self._fins_last)
+        self._fins_last = (cmd[-1], ach[-1])
+        idx = self._indexes(c.t_ns, c.recv_ns)
+        for i, (path, names) in enumerate(scene.FIN_ENTITIES.items()):
+            if path not in self._named:
+                self._named.add(path)
+                self._rec.log(path, rr.SeriesLines(names=names), static=True)
+            self._rec.send_columns(path, indexes=idx,
+                                   columns=rr.Scalars.columns(scalars=np.stack([cmd[:, i], ach[:, i]], axis=1)))
+        return 2 * len(c.values)
+
     def _send_events(self) -> int:
         ev, self._events = self._events, _Columns()
         if not ev.values:
@@ -453,6 +495,16 @@ class Recorder:
     def __exit__(self, *exc) -> None:
         self.close()
 
+    @property
+    def payloads(self) -> int:
+        """Payloads flushed so far (every key)."""
+        return sum(s.frames for s in self.keys.values())
+
+    @property
+    def bench_time_ns(self) -> int:
+        """The newest bench time in what was flushed, ns."""
+        return self._max_t_ns
+
     def stats(self) -> dict:
         """Counters as a JSON-ready dict (what ``recorder.json`` holds)."""
         flush = np.asarray(self.flush_s) if self.flush_s else np.zeros(1)
@@ -462,6 +514,7 @@ class Recorder:
             "rrd": str(self.rrd_path),
             "tlog": str(self._tlog.path) if self._tlog is not None else None,
             "tlog_frames": self._tlog.frames if self._tlog is not None else 0,
+            "tlog_info": self._tlog.stats() if self._tlog is not None else None,
             "keys": {k: {"frames": s.frames, "bytes": s.bytes, "decoded": s.decoded, "rejected": s.rejected,
                          "undecoded": s.undecoded, "reasons": dict(s.reasons),
                          **({"decoder": decoders[k]} if k in decoders else {}),
@@ -533,6 +586,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sched", choices=("idle", "other"), default="idle",
                    help="idle (default): SCHED_IDLE, the recorder runs only on CPU time the loops leave "
                         "over; other: normal scheduling (with --nice)")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress bar on stderr (it shows only on a terminal: not in a run's recorder.log)")
     p.add_argument("--nice", type=int, default=NICE, metavar="N",
                    help=f"raise the process's niceness by N (default {NICE}): the recorder is a sink and "
                         "should yield the CPU to the paced plant and controller loops; 0 keeps it")
@@ -597,6 +652,10 @@ def main(argv: list[str] | None = None) -> int:
         return fail(f"cannot create the recording files ({rrd}, {tlog}): {e}")
     skip = len(keys.prefix) + 1
     started = time.monotonic()
+    from tqdm import tqdm
+
+    # stderr, and only on a terminal (disable=None) unless --quiet
+    bar = tqdm(desc="recording", unit=" payloads", file=sys.stderr, disable=True if args.quiet else None, leave=False)
     try:
         with _session_when_up(zmode, args.listen, args.connect, args.connect_timeout_s, stop) as s:
             if s is None:  # stopped while the plant was not up yet
@@ -611,6 +670,12 @@ def main(argv: list[str] | None = None) -> int:
                 if now >= next_flush:
                     recorder.flush()
                     next_flush = now + args.flush_s
+                    bar.update(recorder.payloads - bar.n)
+                    bar.set_postfix_str(f"sim {recorder.bench_time_ns * 1e-9:.1f} s", refresh=False)
+                    # what has been recorded so far, for whoever watches the run (stopped_by: null);
+                    # the receive thread may add a key meanwhile: then it is written at the next flush
+                    with contextlib.suppress(RuntimeError):
+                        _write_json(stats_path, recorder.stats() | {"stopped_by": None, "prefix": keys.prefix})
                 off = recorder.poweroff_receive_ns
                 if off is not None:
                     now_ns, last = time.monotonic_ns(), recorder.last_receive_ns or off
@@ -624,13 +689,21 @@ def main(argv: list[str] | None = None) -> int:
         return fail(str(e))
     finally:
         recorder.close()
+        bar.close()
     stats = recorder.stats() | {"stopped_by": reason["why"], "wall_s": time.monotonic() - started,
                                 "prefix": keys.prefix}
-    stats_path.write_text(json.dumps(stats, indent=2, default=str) + "\n")
+    _write_json(stats_path, stats)
     print(f"drogue-hil record: {stats['frames']} payloads ({stats['rejected']} rejected), "
           f"{stats['samples_logged']} samples, stopped by {reason['why']}; {rrd}, {tlog}, {stats_path}",
           file=sys.stderr)
     return 0
+
+
+def _write_json(path: Path, obj: dict) -> None:
+    """Write ``obj`` to ``path`` atomically: a reader never sees half a file."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=2, default=str) + "\n")
+    os.replace(tmp, path)
 
 
 if __name__ == "__main__":

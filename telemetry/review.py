@@ -18,9 +18,14 @@ sim time and wall latency means nothing: no histogram, a note (with the injected
 from ``summary.json`` when it is there). Recordings with neither fall back to the finite values of
 the processes' link records.
 
-Plots in the manner of the paper's Figs. 17-19: lateral (y) and vertical (z) displacement of the
-drogue from its reference against time (controlled against uncontrolled when two recordings are
-given), fin angles commanded and achieved, and a histogram of the one-way latency per stream.
+Plots in the manner of the paper's Figs. 17-19: lateral (y, positive right) and vertical (z,
+positive down) displacement of the drogue from its reference against time (controlled against
+uncontrolled when two recordings are given), fin angles commanded and achieved on one axis in
+degrees, unwrapped (:mod:`telemetry.angles`; the plant reports [0, 360), the controller
+(-180, 180]), and a histogram of the one-way latency per stream. The time plots shade where the
+controller's watchdog was degraded or in fail-safe and where the plant held its fail-safe; each
+run is named in the legends by scenario, profile, control arm and seed. The fin forces the
+allocation requests and achieves are not in the records, which the report says.
 """
 
 from __future__ import annotations
@@ -35,14 +40,22 @@ import numpy as np
 from drogue_hil.metrics import deviation_metrics, trajectory_digest
 from link.samples import FinMode
 
+from .angles import continuous_deg, fin_pair_deg
 from .rrdread import Recording, RecordingError, read_recording
 
 #: Per-frame one-way latency (realtime): one entity per stream whose rows carry the frame's own t_ns.
 _LATENCY_ENTITIES = {"imu": "/sensors/imu/f_D", "attitude": "/sensors/attitude/q_TD",
                      "dgps": "/sensors/dgps/p_TD_T", "fins": "/controller/fins/mode"}
 _FIN_MODE = "/controller/fins/mode"
-_WANTED = ["/plant/p_TD_T", "/plant/fin_rad", "/plant/fin_cmd_rad", "/link/**", "/events",
+_WATCHDOG = "/controller/watchdog_mode"
+_PLANT_FAILSAFE = "/plant/failsafe"
+_WANTED = ["/plant/p_TD_T", "/plant/fin_rad", "/plant/fin_cmd_rad", "/link/**", "/events", _WATCHDOG, _PLANT_FAILSAFE,
            *_LATENCY_ENTITIES.values()]
+#: Shaded spans of the time plots: (what, face colour, hatch).
+_SPAN_STYLE = {"controller degraded": ("#f0a030", None), "controller fail-safe": ("#d62728", None),
+               "plant fail-safe": ("none", "////")}
+FIN_FORCE_NOTE = ("the fin forces the allocation requests and achieves are not recorded (neither the plant nor "
+                  "the controller records carry them): no force plot.")
 
 
 def _pct(v_ms: np.ndarray) -> dict | None:
@@ -114,6 +127,7 @@ class Run:
             raise RecordingError(f"{rec.path}: plant/p_TD_T rows have {self.p.shape[1]} values, expected 3")
         self.fin = self._series(rec, "/plant/fin_rad")
         self.fin_cmd = self._series(rec, "/plant/fin_cmd_rad")
+        self.spans = self._spans(rec)
         modes = rec.entities.get(_FIN_MODE)
         self.fin_modes = modes.scalars()[:, 0] if modes is not None and len(modes) else None
         self.summary = _sidecar_summary(self.path)
@@ -128,6 +142,21 @@ class Run:
     def _series(rec: Recording, path: str):
         e = rec.entities.get(path)
         return None if e is None or not len(e) else (e.t_ns * 1e-9, e.scalars())
+
+    def _spans(self, rec: Recording) -> dict[str, list[tuple[float, float]]]:
+        """Time spans (s) of the controller's degraded and fail-safe watchdog modes and of the
+        plant's fail-safe, from their records."""
+        out = {}
+        for name, path, level in (("controller degraded", _WATCHDOG, 1), ("controller fail-safe", _WATCHDOG, 2),
+                                  ("plant fail-safe", _PLANT_FAILSAFE, 1)):
+            s = self._series(rec, path)
+            if s is not None:
+                out[name] = mode_spans(s[0], s[1][:, 0] == level)
+        return out
+
+    @property
+    def profile(self) -> str | None:
+        return self.meta.get("profile") or (self.summary or {}).get("profile")
 
     @property
     def mode(self) -> str | None:
@@ -180,9 +209,16 @@ class Run:
         return out
 
     @property
+    def arm(self) -> str:
+        return {True: "controlled", False: "uncontrolled"}.get(self.control, "control unknown")
+
+    @property
     def label(self) -> str:
-        c = self.control
-        return {True: "controlled", False: "uncontrolled"}.get(c, self.path.stem)
+        """What the legends call the run: scenario, profile, control arm, seed."""
+        seed = self.meta.get("seed")
+        parts = [self.meta.get("scenario") or self.path.stem, self.profile or "profile ?", self.arm,
+                 f"seed {seed}" if seed is not None else "seed ?"]
+        return " · ".join(str(p) for p in parts)
 
     def metrics(self) -> dict:
         t_s = self.t_ns * 1e-9  # as the plant's summary: sample time in ns times 1e-9
@@ -190,7 +226,9 @@ class Run:
         lat = {k: _pct(v) for k, v in sorted(self.latency.items())}
         out = {
             "file": str(self.path),
+            "label": self.label,
             "scenario": self.meta.get("scenario"),
+            "profile": self.profile,
             "seed": self.meta.get("seed"),
             "mode": self.mode,
             "control": self.control,
@@ -219,56 +257,113 @@ def _plt():
     return plt
 
 
+def mode_spans(t_s: np.ndarray, on: np.ndarray) -> list[tuple[float, float]]:
+    """Spans ``(start, end)`` (s) where ``on`` holds, each from its first sample to the next sample
+    after it (or the last sample's time)."""
+    on = np.asarray(on, dtype=bool)
+    if not on.any():
+        return []
+    edges = np.diff(np.concatenate([[False], on, [False]]).astype(np.int8))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    t = np.asarray(t_s, dtype=float)
+    return [(float(t[a]), float(t[min(b, len(t) - 1)])) for a, b in zip(starts, ends)]
+
+
+def _labels(runs: list[Run]) -> list[str]:
+    """Legend names: each run's label, with its folder where two would read alike."""
+    labels = [r.label for r in runs]
+    if len(set(labels)) < len(labels):
+        labels = [f"{lab} ({r.path.parent.name}/{r.path.name})" for lab, r in zip(labels, runs)]
+    return labels
+
+
+def _shade(ax, runs: list[Run], labels: list[str]) -> None:
+    """The runs' mode spans on ``ax``, each kind once in the legend per run: the full height for
+    one run; for several, a strip per run along the top (run k the k-th strip from the top), so
+    that whose span it is stays readable."""
+    strip = 0.07
+    if len(runs) > 1 and any(any(v) for r in runs for v in r.spans.values()):  # headroom: strips above the data
+        y0, y1 = ax.get_ylim()
+        top = strip * len(runs)
+        ax.set_ylim(y0, y1 + (y1 - y0) * top / (1.0 - top))
+    for k, (run, lab) in enumerate(zip(runs, labels)):
+        many = len(runs) > 1
+        lo, hi = (1.0 - strip * (k + 1), 1.0 - strip * k) if many else (0.0, 1.0)
+        prefix = f"{lab}: " if many else ""
+        for kind, spans in run.spans.items():
+            face, hatch = _SPAN_STYLE[kind]
+            for i, (a, b) in enumerate(spans):
+                ax.axvspan(a, b, ymin=lo, ymax=hi, facecolor=face, hatch=hatch,
+                           alpha=(0.6 if many else 0.18) if hatch is None else 0.6,
+                           edgecolor=f"C{k}" if hatch else "none", lw=0, zorder=0,
+                           label=f"{prefix}{kind}" if i == 0 else None)
+
+
+def _finish(fig, axes, path: Path, title: str) -> Path:
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7.5, frameon=False)
+    axes[0].set_title(title, fontsize=10)
+    axes[-1].set_xlabel("sim time (s)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    return path
+
+
 def plot_displacement(runs: list[Run], path: Path) -> Path:
     """Figs. 17-19 style: y and z displacement from the reference against time, one line per run."""
     plt = _plt()
-    fig, axes = plt.subplots(2, 1, sharex=True, figsize=(8, 5.5))
-    for run in runs:
+    labels = _labels(runs)
+    fig, axes = plt.subplots(2, 1, sharex=True, figsize=(10, 5.5))
+    for k, (run, lab) in enumerate(zip(runs, labels)):
         d = run.p - run.reference
         style = "-" if run.control is not False else "--"
         for ax, i in zip(axes, (1, 2)):
-            ax.plot(run.t_ns * 1e-9, d[:, i], style, lw=1.2, label=run.label)
-    for ax, name in zip(axes, ("lateral y", "vertical z")):
-        ax.set_ylabel(f"{name} displacement (m)")
+            ax.plot(run.t_ns * 1e-9, d[:, i], style, color=f"C{k}", lw=1.2, label=lab)
+    for ax in axes:
+        _shade(ax, runs, labels)
         ax.axhline(0.0, color="0.6", lw=0.6)
-        ax.grid(alpha=0.3)
-        ax.legend(loc="best", fontsize=8)
-    axes[0].set_title("Drogue displacement from the reference position")
-    axes[1].set_xlabel("time (s)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    axes[0].set_ylabel("lateral y (m)\npositive right")
+    axes[1].set_ylabel("vertical z (m)\npositive down")
+    _finish(fig, axes, path, "Drogue displacement from the reference (tanker axes: y right, z down)")
     plt.close(fig)
     return path
 
 
 def plot_fins(runs: list[Run], path: Path) -> Path | None:
-    """Fin shaft angles, commanded (dashed) and achieved (solid), forward and aft, per run."""
-    have = [r for r in runs if r.fin is not None or r.fin_cmd is not None]
+    """Fin shaft angles, commanded (dashed) and achieved (solid) on one axis per fin, in degrees,
+    unwrapped (:func:`telemetry.angles.fin_pair_deg`), per run."""
+    have = [(r, lab) for r, lab in zip(runs, _labels(runs)) if r.fin is not None or r.fin_cmd is not None]
     if not have:
         return None
     plt = _plt()
-    fig, axes = plt.subplots(2, 1, sharex=True, figsize=(8, 5.5))
-    for run in have:
-        for ax, i in zip(axes, (0, 1)):
-            if run.fin is not None:
-                ax.plot(run.fin[0], np.degrees(run.fin[1][:, i]), "-", lw=1.1, label=f"{run.label} actual")
-            if run.fin_cmd is not None:
-                ax.plot(run.fin_cmd[0], np.degrees(run.fin_cmd[1][:, i]), "--", lw=0.9,
-                        label=f"{run.label} commanded")
-    for ax, name in zip(axes, ("forward", "aft")):
-        ax.set_ylabel(f"{name} fin (deg)")
-        ax.grid(alpha=0.3)
-        ax.legend(loc="best", fontsize=8)
-    axes[1].set_xlabel("time (s)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig, axes = plt.subplots(2, 1, sharex=True, figsize=(10, 5.5))
+    for k, (run, lab) in enumerate(have):
+        for t, deg, style, what in _fin_traces(run):
+            for ax, i in zip(axes, (0, 1)):
+                ax.plot(t, deg[:, i], style, color=f"C{k}", lw=1.1 if style == "-" else 0.9, label=f"{lab}: {what}")
+    for ax in axes:
+        _shade(ax, [r for r, _ in have], [lab for _, lab in have])
+    axes[0].set_ylabel("forward fin (deg)\nshaft angle, unwrapped")
+    axes[1].set_ylabel("aft fin (deg)\nshaft angle, unwrapped")
+    _finish(fig, axes, path, "Fin shaft angles: commanded (dashed, as the servos apply it) and achieved (solid)")
     plt.close(fig)
     return path
 
 
+def _fin_traces(run: Run) -> list[tuple[np.ndarray, np.ndarray, str, str]]:
+    """(t_s, (N, 2) deg, line style, name) of the achieved and commanded angles, on one convention."""
+    if run.fin is not None and run.fin_cmd is not None and np.array_equal(run.fin[0], run.fin_cmd[0]):
+        cmd, ach = fin_pair_deg(run.fin_cmd[1], run.fin[1])  # one record each: sampled together
+        return [(run.fin[0], ach, "-", "achieved"), (run.fin_cmd[0], cmd, "--", "commanded")]
+    return [(s[0], continuous_deg(s[1]), style, what) for s, style, what in
+            ((run.fin, "-", "achieved"), (run.fin_cmd, "--", "commanded")) if s is not None]
+
+
 def plot_latency(runs: list[Run], path: Path) -> Path | None:
     """Histogram of the one-way link latency per stream (finite values only); None if there is none."""
-    series = [(f"{r.label} {name}", v[np.isfinite(v)]) for r in runs for name, v in sorted(r.latency.items())]
+    series = [(f"{lab}: {name}", v[np.isfinite(v)]) for r, lab in zip(runs, _labels(runs))
+              for name, v in sorted(r.latency.items())]
     series = [(n, v) for n, v in series if v.size]
     if not series:
         return None
@@ -281,19 +376,21 @@ def plot_latency(runs: list[Run], path: Path) -> Path | None:
         ax.hist(np.clip(v, bins[0], bins[-1]), bins=bins, alpha=0.55, label=f"{name} (n={len(v)})")
     ax.set_xlabel("one-way latency (ms; last bin holds everything beyond)")
     ax.set_ylabel("frames")
+    ax.set_title("One-way link latency per stream (wall clock)", fontsize=10)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=7.5)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
 
 
-def _report(metrics: list[dict], plots: dict[str, Path | None], out: Path) -> Path:
+def _report(metrics: list[dict], plots: dict[str, Path | None], out: Path, notes: list[str]) -> Path:
     lines = ["# Post-flight review", ""]
-    lines += ["| | " + " | ".join(Path(m["file"]).name for m in metrics) + " |",
+    lines += ["| | " + " | ".join(m["label"] for m in metrics) + " |",
               "|---|" + "---|" * len(metrics)]
-    rows = [("scenario", lambda m: m["scenario"]), ("control", lambda m: m["control"]),
+    rows = [("file", lambda m: f"`{m['file']}`"), ("scenario", lambda m: m["scenario"]),
+            ("profile", lambda m: m["profile"] or "-"), ("seed", lambda m: m["seed"]), ("control", lambda m: m["control"]),
             ("samples", lambda m: m["samples"]), ("duration (s)", lambda m: f"{m['duration_s']:.2f}"),
             ("peak y / z / radial (m)", lambda m: "{y:.4f} / {z:.4f} / {radial:.4f}".format(**m["peak_deviation_m"])),
             ("RMS y / z (m)", lambda m: "{y:.4f} / {z:.4f}".format(**m["rms_deviation_m"])),
@@ -310,13 +407,17 @@ def _report(metrics: list[dict], plots: dict[str, Path | None], out: Path) -> Pa
     lines.append("")
     for m in metrics:
         for n in m["notes"]:
-            lines.append(f"- {Path(m['file']).name}: {n}")
+            lines.append(f"- {m['label']}: {n}")
+    lines += [f"- {n}" for n in notes]
     lines.append("")
-    titles = {"displacement": "Displacement (y, z) against time", "fins": "Fin angles",
-              "latency": "Link latency"}
+    titles = {"displacement": "Displacement (y positive right, z positive down) against time",
+              "fins": "Fin angles (degrees, unwrapped: commanded and achieved on one turn)", "latency": "Link latency"}
     for name, p in plots.items():
         if p is not None:
-            lines += [f"## {titles[name]}", "", f"![{titles[name]}]({p.name})", ""]
+            lines += [f"## {titles[name]}", "", f"![{name}]({p.name})", ""]
+    lines += ["Shaded in the time plots: the controller's watchdog degraded (orange) or in fail-safe (red), the "
+              "plant holding its fail-safe fin command (hatched), from the controller and plant records (with two "
+              "runs: a strip per run along the top, the first run's topmost).", ""]
     path = out / "report.md"
     path.write_text("\n".join(lines))
     return path
@@ -329,24 +430,42 @@ def build_parser() -> argparse.ArgumentParser:
                    help="one recording, or two (controlled and uncontrolled) to compare")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: review/ beside the first file)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout, nothing else")
+    p.add_argument("--quiet", action="store_true", help="no progress bar on stderr (shown only on a terminal)")
     return p
 
 
-def review(files: list[Path], out: Path, progress=lambda msg: None) -> dict:
-    """Read the recordings, write plots and ``report.md`` into ``out``; return the metrics."""
+class _NoProgress:
+    def update(self, n: int = 1) -> None:
+        pass
+
+    def set_postfix_str(self, s: str) -> None:
+        pass
+
+
+def review(files: list[Path], out: Path, progress=None) -> dict:
+    """Read the recordings, write plots and ``report.md`` into ``out``; return the metrics.
+
+    ``progress``: a ``tqdm`` bar of ``len(files) + 5`` steps to advance, or None.
+    """
+    bar = progress if progress is not None else _NoProgress()
     runs = []
     for f in files:
-        progress(f"reading {f}")
+        bar.set_postfix_str(f"reading {f}")
         runs.append(Run(read_recording(f, _WANTED)))
+        bar.update()
     out.mkdir(parents=True, exist_ok=True)
     metrics = [r.metrics() for r in runs]
-    progress(f"plotting into {out}")
-    plots = {"displacement": plot_displacement(runs, out / "displacement.png"),
-             "fins": plot_fins(runs, out / "fins.png"),
-             "latency": plot_latency(runs, out / "latency.png")}
-    report = _report(metrics, plots, out)
+    bar.update()
+    plots = {}
+    for name, plot in (("displacement", plot_displacement), ("fins", plot_fins), ("latency", plot_latency)):
+        bar.set_postfix_str(f"plotting {name}")
+        plots[name] = plot(runs, out / f"{name}.png")
+        bar.update()
+    notes = [FIN_FORCE_NOTE]
+    report = _report(metrics, plots, out, notes)
+    bar.update()
     return {"recordings": metrics, "out_dir": str(out), "report": str(report),
-            "plots": {k: str(v) for k, v in plots.items() if v is not None}}
+            "plots": {k: str(v) for k, v in plots.items() if v is not None}, "notes": notes}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -355,20 +474,26 @@ def main(argv: list[str] | None = None) -> int:
         print("drogue-hil review: give one recording, or two to compare", file=sys.stderr)
         return 2
     out = args.out or args.files[0].parent / "review"
-    progress = (lambda msg: None) if args.json else (lambda msg: print(f"review: {msg}", file=sys.stderr))
-    try:
-        result = review(args.files, out, progress)
-    except RecordingError as e:
-        print(f"drogue-hil review: {e}", file=sys.stderr)
-        return 2
-    except OSError as e:
-        print(f"drogue-hil review: output folder {out}: {e.strerror or e}", file=sys.stderr)
-        return 2
+    from tqdm import tqdm
+
+    # stderr only, and only on a terminal (disable=None) unless --quiet: stdout stays the result's
+    with tqdm(total=len(args.files) + 5, desc="review", unit="step", file=sys.stderr, leave=False,
+              disable=True if args.quiet else None) as bar:
+        try:
+            result = review(args.files, out, bar)
+        except RecordingError as e:
+            bar.close()
+            print(f"drogue-hil review: {e}", file=sys.stderr)
+            return 2
+        except OSError as e:
+            bar.close()
+            print(f"drogue-hil review: output folder {out}: {e.strerror or e}", file=sys.stderr)
+            return 2
     if args.json:
         print(json.dumps(result))
     else:
         for m in result["recordings"]:
-            print(f"{m['file']}: {m['scenario']} control={m['control']}: peak y {m['peak_deviation_m']['y']:.3f} m, "
+            print(f"{m['file']} ({m['label']}): peak y {m['peak_deviation_m']['y']:.3f} m, "
                   f"z {m['peak_deviation_m']['z']:.3f} m, radial {m['peak_deviation_m']['radial']:.3f} m; "
                   f"within Rc: {m['within_capture_radius']}; digest {m['trajectory_digest']}")
         print(f"report: {result['report']}")

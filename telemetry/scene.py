@@ -8,6 +8,8 @@ Entity tree (mirrors the physical one)::
     world/drogue               Transform3D from p_TD_T and q_TD (+ static axes and canopy)
     world/receiver             Transform3D from p_receiver_T (+ static nose marker)
     plant/<field>              Scalars: every field of the plant records (nodes_T only as world/hose)
+    fins/forward_deg, fins/aft_deg   Scalars (commanded, achieved): the plant records' fin_cmd_rad
+                               and fin_rad in degrees, unwrapped, on one turn (telemetry.angles)
     controller/<field>         Scalars: controller records
     controller/fins/<field>    Scalars: decoded HIL_ACTUATOR_CONTROLS (delta_fwd_rad, delta_aft_rad, mode, lockstep)
     sensors/imu|attitude|dgps|truth/<field>   Scalars: decoded MAVLink samples
@@ -50,6 +52,11 @@ HOSE_FIELD = "nodes_T"
 DROGUE_POSITION = "p_TD_T"
 DROGUE_ATTITUDE = "q_TD"
 RECEIVER_POSITION = "p_receiver_T"
+FIN_COMMAND = "fin_cmd_rad"
+FIN_ANGLE = "fin_rad"
+#: Derived fin entities (degrees, unwrapped) -> series names (commanded, achieved).
+FIN_ENTITIES = {"fins/forward_deg": ["forward commanded", "forward achieved"],
+                "fins/aft_deg": ["aft commanded", "aft achieved"]}
 
 HOSE_RADIUS_M = 0.035
 DROGUE_HALF_SIZES_M = (0.3, 0.32, 0.32)  # a basket about 0.64 m across

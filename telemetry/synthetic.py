@@ -121,7 +121,8 @@ def make_traffic(duration_s: float = 1.0, *, key: SigningKey, n_links: int = 40,
             for name in ("p_TD_T", "deviation_T", "fin_rad", "fin_cmd_rad", "tension_N"):
                 tr.feed(f"/plant/{name}", t_ns, fields[name])
             tr.feed("/world/hose", t_ns, nodes)
-            c = {"x_hat": rng.standard_normal(6), "u_cmd_rad": np.array(u), "mode": 0.0,
+            c = {"x_hat": rng.standard_normal(6), "u_cmd_rad": np.array(u), "fin_mode": float(cmd.mode),
+                 "watchdog_mode": 0.0,
                  "tick_lateness_ms": 0.01, "period_ms": 10.0, "compute_us": 50.0}
             tr.payloads.append(("telemetry/controller", records.encode("controller", t_ns, c), t_ns))
             tr.feed("/controller/x_hat", t_ns, c["x_hat"])

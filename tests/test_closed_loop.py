@@ -135,7 +135,9 @@ def test_missing_gains_file_is_a_clear_error(tmp_path):
 
     cfg = tmp_path / "s.toml"
     cfg.write_text(f'base = "{CONFIG_DIR / "scenarios" / "wake.toml"}"\n[design]\ngains_file = "{tmp_path / "none.toml"}"\n')
-    out = subprocess.run([sys.executable, "-m", "drogue_hil.cli", "simulate", str(cfg), "--duration", "0.1", "--json"],
+    # the profile's keys win over the file's: name the missing file on the command line too
+    out = subprocess.run([sys.executable, "-m", "drogue_hil.cli", "simulate", str(cfg), "--duration", "0.1", "--json",
+                          "--set", f"design.gains_file={tmp_path / 'none.toml'}"],
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 2 and out.stdout == ""
     assert "design.gains_file" in out.stderr and "drogue-hil design" in out.stderr

@@ -214,3 +214,92 @@ def test_params_validation():
         FinModelParams(aft_root_chord_m=0.2)
     with pytest.raises(ValueError, match="fin must be"):
         pair_coefficients(P, 2, 0.0, 0.0, 0.0)
+
+
+# --- model layers (issue 15): each against its formula --------------------------------------------
+
+from plant.fins.model import interference_factors, plate_lift_coefficient  # noqa: E402
+
+I0 = math.radians(15.0)
+
+
+def _lift0(p, fin):
+    """Pair lift coefficient at alpha = beta = 0 with the ring at 0 (the force points up)."""
+    return pair_coefficients(p, fin, 0.0, 0.0, 0.0)[CL]
+
+
+def _area_ratio(fin):
+    return 2.0 * P.plate_area_m2(fin) / P.s_ref_m2
+
+
+def test_layers_off_is_the_slender_wing_bit_for_bit():
+    p = FinModelParams(vortex_lift=False, body_interference=False, q_ratio_forward=1.0, q_ratio_aft=1.0)
+    assert not p.layered
+    a, b, d = np.radians([3.0, -2.0, 40.0])
+    for fin in (FORWARD, AFT):
+        np.testing.assert_array_equal(pair_coefficients(p, fin, a, b, d), pair_coefficients(P, fin, a, b, d))
+
+
+def test_vortex_lift_is_the_polhamus_lamar_form():
+    p = FinModelParams(vortex_lift=True)
+    for fin in (FORWARD, AFT):
+        k_p = P.cn_alpha_per_rad(fin)
+        want = k_p * math.sin(I0) * math.cos(I0) ** 2 + math.pi * math.sin(I0) ** 2 * math.cos(I0)
+        assert _lift0(p, fin) == pytest.approx(_area_ratio(fin) * want, rel=1e-12)
+        # no suction left: the drag due to lift is the lift times tan(theta)
+        cd = pair_coefficients(p, fin, 0.0, 0.0, 0.0)[CD]
+        assert cd == pytest.approx(p.cd_plate * _area_ratio(fin) + _area_ratio(fin) * want * math.tan(I0), rel=1e-12)
+    # the low-aspect-ratio aft plate gains relatively more (K_v / K_p is larger)
+    gain = [_lift0(p, f) / _lift0(P, f) for f in (FORWARD, AFT)]
+    assert 1.1 < gain[FORWARD] < gain[AFT] < 1.7
+
+
+def test_interference_factors_of_slender_body_theory():
+    assert interference_factors(0.0, 0.1) == (1.0, 1.0, 0.0, 0.0)
+    K, k, KB, kB = interference_factors(0.05, 0.05)  # a/s = 0.5
+    assert K == pytest.approx(1.4503, abs=5e-4)  # NACA Report 1307 (tabulated in Nielsen, Missile Aerodynamics)
+    assert K + KB == pytest.approx(1.5**2, rel=1e-12) and k + kB == pytest.approx(K, rel=1e-12)
+    K1, k1, _, _ = interference_factors(0.999, 0.001)  # a/s -> 1: the body wall is a reflection plane
+    assert K1 == pytest.approx(2.0, abs=2e-3) and k1 == pytest.approx(1.0, abs=2e-3)
+    K0, k0, _, _ = interference_factors(1e-4, 1.0)  # a/s -> 0: the wing alone
+    assert K0 == pytest.approx(1.0, abs=1e-3) and k0 == pytest.approx(1.0, abs=1e-3)
+    ks = [interference_factors(r, 1.0 - r)[1] for r in np.linspace(0.05, 0.95, 19)]
+    assert 0.93 < min(ks) < 0.94  # the incidence factor dips below 1 in between
+
+
+def test_interference_scales_incidence_and_crossflow_lift():
+    p = FinModelParams(body_interference=True)
+    for fin in (FORWARD, AFT):
+        K, _, KB, _ = interference_factors(p.body_radius_m(fin), p.span_m(fin))
+        assert _lift0(p, fin) == pytest.approx(K * _lift0(P, fin), rel=1e-12)
+        h = 1e-4
+        slope = (plate_lift_coefficient(p, fin, h) - plate_lift_coefficient(p, fin, -h)) / (2 * h)
+        assert slope == pytest.approx((K + KB) * P.cn_alpha_per_rad(fin), rel=1e-9)
+
+
+def test_stall_cap_and_local_dynamic_pressure():
+    capped = FinModelParams(incidence_deg=40.0, cn_max=0.5, q_ratio_forward=0.9, q_ratio_aft=0.8)
+    for fin, q in ((FORWARD, 0.9), (AFT, 0.8)):
+        assert P.cn_alpha_per_rad(fin) * math.radians(40.0) > 0.5  # above the cap uncapped
+        assert float(plate_lift_coefficient(capped, fin, 0.0)) == pytest.approx(0.5 * q, rel=1e-15)
+        assert float(plate_lift_coefficient(capped, fin, -1.3)) == pytest.approx(-0.5 * q, rel=1e-15)
+        p = FinModelParams(q_ratio_forward=0.9, q_ratio_aft=0.8)
+        assert _lift0(p, fin) == pytest.approx(q * _lift0(P, fin), rel=1e-12)
+
+
+def test_authority_of_the_layered_model_at_the_paper_condition():
+    """Both pairs together at alpha = beta = 0: 133 N for the slender wing, 150-330 N for the
+    textbook estimate (the physics profile's layers)."""
+    from drogue_hil.config import load_config, resolve_scenario_path
+    from drogue_hil.fins_config import fin_model_params
+
+    def total(p):
+        return Q_PA * p.s_ref_m2 * sum(abs(p.normal_coefficient_at_zero_crossflow(f)) for f in (FORWARD, AFT))
+
+    assert total(P) == pytest.approx(133.2, abs=0.2)
+    physics = fin_model_params(load_config(resolve_scenario_path("wake"), profile="physics"))
+    assert 150.0 < total(physics) < 330.0
+    # the trim of the layered model still has no side force
+    df, da = vertical_trim(physics, math.pi / 2)
+    c = fin_coefficients_model(physics, 0.0, 0.0, df, da)
+    assert abs(c[CY]) < 1e-12 and c[CL] > 0.0

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import pytest
 
+from drogue_hil.commands._process_args import DEFAULT_PROFILE
 from drogue_hil.config import load_config, resolve_scenario_path
 from drogue_hil.linkconfig import load_profiles
 from drogue_hil.simulation import simulate
@@ -56,7 +57,8 @@ def processes_left(out_dir: Path) -> list[str]:
 
 @pytest.fixture(scope="module")
 def cfg():
-    return load_config(resolve_scenario_path("combined"))
+    """The combined scenario as the command line loads it (its default profile)."""
+    return load_config(resolve_scenario_path("combined"), profile=DEFAULT_PROFILE)
 
 
 # --- lockstep equals in process --------------------------------------------------------------------
@@ -64,6 +66,7 @@ def test_lockstep_run_equals_simulate_sample_for_sample(tmp_path, cfg):
     rc, run, err = drogue_hil("run", "combined", "--mode", "lockstep", "--duration", "1.0", "--no-record",
                               "--out", str(tmp_path), "--json")
     assert rc == 0, err
+    assert run["failures"] == [] and run["rejected_sensor_frames"] == 0
     ref = simulate(cfg, duration_s=1.0)
     assert run["trajectory_digest"] == ref["trajectory_digest"]
     assert run["peak_deviation_m"] == ref["peak_deviation_m"]
@@ -103,13 +106,17 @@ def _start_run(tmp_path: Path, *args) -> subprocess.Popen:
 
 
 def _wait_running(tmp_path: Path, timeout_s: float = 120.0) -> dict:
+    """The children's pids once plant and controller have both met the other and started their loops."""
+    def running(name: str) -> bool:
+        log = tmp_path / f"{name}.log"
+        return log.exists() and "running" in log.read_text()
+
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
-        log = tmp_path / "plant.log"
-        if log.exists() and "running" in log.read_text() and (tmp_path / "processes.json").exists():
+        if running("plant") and running("controller") and (tmp_path / "processes.json").exists():
             return json.loads((tmp_path / "processes.json").read_text())
         time.sleep(0.05)
-    raise TimeoutError("the plant never started running")
+    raise TimeoutError("plant and controller never both started running")
 
 
 def test_controller_killed_plant_flies_on_in_failsafe(tmp_path):
@@ -117,7 +124,6 @@ def test_controller_killed_plant_flies_on_in_failsafe(tmp_path):
     p = _start_run(tmp_path, "wake", "--mode", "realtime", "--duration", "5.0", "--no-record")
     try:
         pids = _wait_running(tmp_path)
-        time.sleep(0.8)
         os.kill(pids["controller"]["pid"], signal.SIGKILL)
         out, err = p.communicate(timeout=RUN_TIMEOUT_S)
     finally:
@@ -126,10 +132,16 @@ def test_controller_killed_plant_flies_on_in_failsafe(tmp_path):
     summary = json.loads(out)
     assert summary["processes"]["controller"]["exit"] == "killed by SIGKILL"
     assert summary["duration_s"] == pytest.approx(5.0)  # the run completed
-    assert summary["failsafe"]["plant_events"] >= 1  # the servo fail-safe tripped within 0.1 s
-    assert 2.5 < summary["controller_lost_at_s"] < 5.0  # 3 s after its last 1 Hz heartbeat
+    assert summary["failsafe"]["plant_events"] >= 1  # the servo fail-safe tripped
+    # stamped at its last accepted command, declared lost once its heartbeats had been silent for
+    # the peer timeout (3 s of wall time)
+    lost, declared = summary["controller_lost_at_s"], summary["controller_lost_declared_at_s"]
+    assert lost is not None and declared is not None and lost < declared <= 5.0
     assert any("controller ended (killed by SIGKILL) before the plant finished" in e for e in summary["events"])
-    assert not summary.get("failed")
+    # a run that lost its controller is not a clean run: exit 1, and the summary says why
+    assert p.returncode == 1 and summary["failed"]
+    assert any("controller ended (killed by SIGKILL)" in f for f in summary["failures"])
+    assert any("controller lost" in f for f in summary["failures"])
     assert processes_left(tmp_path) == []
 
 
@@ -137,9 +149,8 @@ def test_plant_killed_controller_stops_cleanly(tmp_path):
     p = _start_run(tmp_path, "wake", "--mode", "realtime", "--duration", "20.0", "--no-record")
     try:
         pids = _wait_running(tmp_path)
-        time.sleep(0.5)
         os.kill(pids["plant"]["pid"], signal.SIGKILL)
-        out, err = p.communicate(timeout=60)
+        out, err = p.communicate(timeout=RUN_TIMEOUT_S)
     finally:
         if p.poll() is None:
             p.kill()
@@ -214,7 +225,7 @@ def test_forged_commands_are_rejected_and_never_acted_on(tmp_path, cfg):
         controller = subprocess.Popen(cli + ["controller", *common, "--zenoh-connect", endpoint],
                                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
         assert plant.wait(RUN_TIMEOUT_S) == 0, plant_log.read_text()[-2000:]
-        assert controller.wait(30) == 0
+        assert controller.wait(120) == 0
     finally:
         stop.set()
         th.join(5)
@@ -231,21 +242,43 @@ def test_forged_commands_are_rejected_and_never_acted_on(tmp_path, cfg):
 
 
 # --- realtime ---------------------------------------------------------------------------------------
-def test_short_realtime_run_with_jitter_and_loss(tmp_path):
+def _realtime_run_with_jitter_and_loss(tmp_path) -> dict:
     rc, run, err = drogue_hil("run", "wake", "--mode", "realtime", "--duration", "2.0", "--no-record",
                               "--latency-ms", "5", "--jitter-ms", "1", "--loss", "0.05", "--out", str(tmp_path),
                               "--json")
     assert rc == 0, err
+    return run
+
+
+def _assert_link_counts_reconcile(run: dict) -> None:
+    """Accounting identities that hold however late the machine runs."""
     up, down = run["link"]["up"], run["link"]["down"]
-    # sensors: 200 + 100 + 20 Hz for 2 s; the realtime loss is the injected one (a frame or two may
-    # still be in flight when the plant stops)
+    # sensors: 200 + 100 + 20 Hz for 2 s of bench time (a late loop catches up, it never skips)
     assert up["sent"] == pytest.approx(640, abs=3)
     assert 0 < up["injected"]["lost"] < 0.12 * up["sent"]
-    assert up["lost"] == up["injected"]["lost"] + up["injected"]["in_flight"]  # still in the delay line at the end
-    # commands: every one the controller sent reached the plant unless the injection dropped it (or
-    # it was still in the delay line when the plant stopped); none sent after the plant's end
+    # every frame sent either arrived, was dropped by the injection, or was still in its delay line
+    assert up["lost"] == up["injected"]["lost"] + up["injected"]["in_flight"]
+    # commands: the same, exactly, including those sent after the plant's last step
+    # (tests/test_link_accounting.py forces that interleaving)
     assert 0 < down["injected"]["lost"] < 0.12 * down["sent"]
     assert down["lost"] == down["injected"]["lost"] + down["injected"]["in_flight"]
+    assert down["injected"]["sent"] == down["sent"]
+
+
+def test_short_realtime_run_with_jitter_and_loss(tmp_path):
+    run = _realtime_run_with_jitter_and_loss(tmp_path)
+    _assert_link_counts_reconcile(run)
+    assert run["duration_s"] == pytest.approx(2.0)
+    assert not run.get("failed")
+    assert processes_left(tmp_path) == []
+
+
+@pytest.mark.realtime
+def test_realtime_latency_and_scheduling_figures(tmp_path):
+    """Wall-clock figures of a realtime run (make test-realtime: they depend on the machine's load)."""
+    run = _realtime_run_with_jitter_and_loss(tmp_path)
+    _assert_link_counts_reconcile(run)
+    up, down = run["link"]["up"], run["link"]["down"]
     # the injected 5 +- 1 ms is the floor; loop phase and a busy machine add a few ms on top
     assert 4.5 < up["latency_ms"]["p50"] < 15 and 4.5 < down["latency_ms"]["p50"] < 15
     assert run["timing"]["plant_loop"]["lateness_ms"]["p50"] < 0.5
@@ -261,3 +294,55 @@ def test_short_realtime_run_with_jitter_and_loss(tmp_path):
         else:
             assert sched[side].startswith("refused") or sched[side].startswith("not requested")
     assert processes_left(tmp_path) == []
+
+
+@pytest.mark.realtime
+def test_controller_loss_is_declared_one_peer_timeout_after_its_last_heartbeat(tmp_path):
+    p = _start_run(tmp_path, "wake", "--mode", "realtime", "--duration", "5.0", "--no-record")
+    try:
+        pids = _wait_running(tmp_path)
+        os.kill(pids["controller"]["pid"], signal.SIGKILL)
+        out, err = p.communicate(timeout=RUN_TIMEOUT_S)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    summary = json.loads(out)
+    assert 2.5 < summary["controller_lost_declared_at_s"] < 5.0  # 3 s after its last 1 Hz heartbeat
+    assert summary["controller_lost_at_s"] < 1.5  # killed as soon as both ran: its last command came early
+
+
+# --- launcher ---------------------------------------------------------------------------------------
+def test_a_child_that_fails_in_set_up_is_reported_with_its_log(tmp_path):
+    """Both children fail while setting up (no gains file): `run` fails at once and says why,
+    quoting the child's own log, instead of waiting out a budget."""
+    rc, run, err = drogue_hil("run", "wake", "--mode", "lockstep", "--no-record", "--out", str(tmp_path),
+                              "--set", "design.gains_file=gains/does-not-exist.toml", "--json")
+    assert rc == 1
+    assert run["failed"]
+    assert "plant ended with exit code 2" in run["error"]
+    assert "does-not-exist.toml" in run["error"] and "not found" in run["error"]  # the log's own words
+    assert processes_left(tmp_path) == []
+
+
+def test_children_run_the_launchers_code_not_the_current_directorys(tmp_path):
+    """A decoy `drogue_hil` package in the working directory is not what the children import."""
+    decoy = tmp_path / "cwd" / "drogue_hil"
+    decoy.mkdir(parents=True)
+    (decoy / "__init__.py").write_text("raise SystemExit('imported the decoy package')\n")
+    (decoy / "cli.py").write_text("raise SystemExit('imported the decoy package')\n")
+    # the console script, as a user runs it (its own directory, not the current one, is on its path)
+    launcher = subprocess.run([str(Path(sys.executable).with_name("drogue-hil")), "run", "wake", "--mode", "lockstep",
+                               "--duration", "0.2", "--no-record", "--out", str(tmp_path / "out"), "--json"],
+                              cwd=decoy.parent, capture_output=True, text=True, timeout=RUN_TIMEOUT_S,
+                              env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))
+    assert launcher.returncode == 0, launcher.stderr + launcher.stdout
+    assert json.loads(launcher.stdout)["duration_s"] == pytest.approx(0.2)
+
+
+def test_bad_command_line_values_fail_before_any_child_starts(tmp_path):
+    for args, needle in ((["--seed", "-1"], "--seed: seed: value -1 out of bounds"),
+                         (["--duration", "0"], "--duration must be positive"),
+                         (["--set", "link.peer_timeout_s=0"], "link.peer_timeout_s")):
+        rc, run, err = drogue_hil("run", "wake", "--mode", "lockstep", "--out", str(tmp_path / "out"), *args)
+        assert rc == 2 and needle in err, err
+    assert not (tmp_path / "out").exists()  # nothing was started, nothing written

@@ -58,3 +58,50 @@ def test_severe_turbulence_is_reduced_a_little(name, ideal):
 def test_paper_goal_under_combined_disturbances():
     on, off = run("combined", False)
     assert suppression(on, off) >= 0.8 and on["peak_deviation_m"]["radial"] <= 0.1
+
+
+# ----------------------------------------------------------------------------- paper profile
+#
+# The default profile's force-unit design (configs/profiles/paper.toml, configs/gains/paper.toml):
+# README's paper-profile table, 20-seed campaign medians; here five seeds (median) to keep it short.
+
+PAPER_SEEDS = range(1, 6)
+
+
+@pytest.fixture(scope="module")
+def paper_combined():
+    from drogue_hil.simulation import load_gains, prepare_run
+
+    cfg = load_config(CONFIG_DIR / "scenarios" / "combined.toml", profile="paper")
+    prepared = prepare_run(cfg, gains=load_gains(cfg))
+    on = [simulate(cfg, control=True, seed=s, prepared=prepared) for s in PAPER_SEEDS]
+    off = [simulate(cfg, control=False, seed=s, prepared=prepared) for s in PAPER_SEEDS]
+    return on, off
+
+
+def test_paper_profile_force_design_halves_the_combined_disturbances(paper_combined):
+    """README (20 seeds): median suppression 55 % (p10-p90 35-63 %), controlled peak 0.35 m."""
+    on, off = paper_combined
+    s = sorted(suppression(a, b) for a, b in zip(on, off))
+    assert s[len(s) // 2] > 0.40
+    assert min(s) > 0.1  # no seed made worse
+    assert all(a["failsafe_events"] == 0 for a in on)
+
+
+def test_paper_profile_force_design_holds_the_bow_wave_and_the_wake():
+    """README: bow wave 74 % (0.15 m, inside Rc); wake held within 10 mm on noisy sensors."""
+    bow = load_config(CONFIG_DIR / "scenarios" / "bow_wave.toml", profile="paper")
+    on, off = simulate(bow, control=True), simulate(bow, control=False)
+    assert suppression(on, off) > 0.68
+    assert on["within_capture_radius"] and not off["within_capture_radius"]
+    wake = load_config(CONFIG_DIR / "scenarios" / "wake.toml", profile="paper")
+    assert simulate(wake, control=True)["peak_deviation_m"]["radial"] < 0.01
+
+
+@pytest.mark.xfail(strict=True, reason="paper profile, force design at fins.force_scale = 1: median 55 % on combined "
+                                       "(README); stronger fins do worse with this design (README, Controller)")
+def test_paper_goal_in_the_paper_profile(paper_combined):
+    on, off = paper_combined
+    s = sorted(suppression(a, b) for a, b in zip(on, off))
+    peaks = sorted(a["peak_deviation_m"]["radial"] for a in on)
+    assert s[len(s) // 2] >= 0.8 and peaks[len(peaks) // 2] <= 0.1

@@ -58,11 +58,12 @@ def test_views_are_the_promised_ones(rrd):
     views = {v["name"]: v for v in _views(rrd).values()}
     assert views["Hose and drogue (tanker axes)"]["class"] == "3D"
     assert views["Hose and drogue (tanker axes)"]["origin"].strip("/") == "world"
-    dev = views["Drogue deviation y, z (m)"]
+    dev = views["Drogue deviation (m): y + right, z + down"]
     assert dev["class"] == "TimeSeries" and dev["origin"].strip("/") == "plant/deviation_T"
     # y and z shown, x (along the hose) hidden
     assert dev["overrides"]["plant/deviation_T"]["SeriesLines:visible_series"] == [False, True, True]
-    assert {"Fin angles: commanded vs actual (rad)", "Link latency (ms)", "Events", "Run"} <= set(views)
+    assert {"Fin angles (deg, unwrapped): commanded vs achieved", "Link latency (ms)", "Events", "Run"} <= set(views)
+    assert any(name.startswith("Modes:") for name in views)
 
 
 def test_every_view_shows_recorded_entities(rrd):
@@ -73,7 +74,9 @@ def test_every_view_shows_recorded_entities(rrd):
         shown = {e for e in entities for q in v["queries"] if _matches(q, origin, e)}
         assert shown, f"view {v['name']!r} ({v['queries']} at {origin}) matches nothing recorded"
         if v["name"].startswith("Fin angles"):
-            assert {"/plant/fin_rad", "/plant/fin_cmd_rad", "/controller/fins/delta_fwd_rad"} <= shown
+            assert shown == {"/fins/forward_deg", "/fins/aft_deg"}
+        if v["name"].startswith("Modes:"):
+            assert shown == {"/controller/watchdog_mode", "/controller/fin_mode", "/plant/failsafe"}
         if v["name"] == "Link latency (ms)":
             assert shown == {"/link/plant/latency_ms", "/link/controller/latency_ms"}
         if v["class"] == "3D":

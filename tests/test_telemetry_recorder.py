@@ -2,21 +2,27 @@
 
 from __future__ import annotations
 
+import json
+import os
 import subprocess
 import sys
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from pymavlink.dialects.v20 import common as MAV
+
 from link import records
+from link.geodetic import GeodeticOrigin
 from link.messages import Encoder
 from link.samples import CONTROLLER, PLANT, FinCommand, ImuSample
 from link.signing import SigningKey
 from telemetry.recorder import Recorder
 from telemetry.rrdread import read_recording
 from telemetry.synthetic import make_traffic
-from telemetry.tlog import count_by_type, read_tlog
+from telemetry.tlog import RunTlog, count_by_type, read_tlog
 
 RERUN = Path(sys.executable).with_name("rerun")
 RECV0 = 5_000_000_000  # receive stamps: monotonic ns, offset from the sample time
@@ -130,22 +136,120 @@ def test_blueprint_is_in_the_file(recorded):
     assert len(RrdReader(d / "run.rrd").blueprints()) == 1
 
 
-def test_tlog_parses_with_pymavlink_and_counts_match(traffic, recorded):
-    d, _, _ = recorded
+def test_tlog_holds_every_wire_frame_and_the_positions_standard_tools_look_for(traffic, recorded):
+    d, rec, _ = recorded
     counts = count_by_type(d / "run.tlog")
     expected = {}
     for k, name in MAV_KEYS.items():
         expected[name] = expected.get(name, 0) + traffic.counts[k]
+    # one GLOBAL_POSITION_INT per truth sample, one GPS_RAW_INT per DGPS fix
+    expected |= {"GLOBAL_POSITION_INT": traffic.counts["truth/state"], "GPS_RAW_INT": traffic.counts["sensors/dgps"]}
     assert dict(counts) == expected
+    assert rec.stats()["tlog_frames"] == sum(expected.values())
+
+
+def _tlog_by_type(path):
+    out = {}
+    for m in read_tlog(path):
+        out.setdefault(m.get_type(), []).append(m)
+    return out
+
+
+def test_tlog_fin_controls_are_normalised_to_the_specs_range(traffic, recorded):
+    d, _, _ = recorded
+    fins = _tlog_by_type(d / "run.tlog")["HIL_ACTUATOR_CONTROLS"]
+    fed = traffic.fed["/controller/fins/delta_fwd_rad"][1][:, 0]  # float32 radians, as on the wire
+    got = np.asarray([m.controls[0] for m in fins])
+    np.testing.assert_allclose(got, fed.astype(np.float64) / np.pi, rtol=0, atol=1e-7)  # +-pi rad -> +-1
+    assert all(-1.0 <= c <= 1.0 for m in fins for c in m.controls)
+    # re-encoded, so no longer signed (the signature covered the radians); mode and flags as sent
+    assert not any(m.get_msgbuf()[2] & 1 for m in fins)
+    assert {(m.mode, m.flags) for m in fins} == {(176, 1)}
+    assert {(m.get_srcSystem(), m.get_srcComponent()) for m in fins} == {CONTROLLER.address}
+
+
+def test_tlog_truth_and_dgps_are_geodetic_through_the_origin(traffic, recorded):
+    d, _, _ = recorded
+    by = _tlog_by_type(d / "run.tlog")
+    origin = GeodeticOrigin()  # the synthetic run_info names none: the default, at 0 m
+    truth_p = traffic.fed["/sensors/truth/p_TD_T"][1]  # mm-rounded, as the wire carries them
+    want = [origin.to_mavlink(p) for p in truth_p]
+    assert [(m.lat, m.lon, m.alt) for m in by["HIL_STATE_QUATERNION"]] == want
+    assert [(m.lat, m.lon, m.alt) for m in by["GLOBAL_POSITION_INT"]] == want
+    assert [m.relative_alt for m in by["GLOBAL_POSITION_INT"]] == [round(-p[2] * 1000) for p in truth_p]
+    dgps_p = traffic.fed["/sensors/dgps/p_TD_T"][1]
+    fixes = by["GPS_RAW_INT"]
+    assert [(m.lat, m.lon, m.alt) for m in fixes] == [origin.to_mavlink(p) for p in dgps_p]
+    assert {(m.fix_type, m.satellites_visible, m.h_acc) for m in fixes} == {(6, 12, 20)}  # RTK fixed, 2 cm
+    assert {(m.get_srcSystem(), m.get_srcComponent()) for m in fixes} == {PLANT.address}
+
+
+def test_tlog_heartbeats_name_a_real_autopilot(recorded):
+    d, _, _ = recorded
+    hb = _tlog_by_type(d / "run.tlog")["HEARTBEAT"]
+    assert {m.autopilot for m in hb} == {MAV.MAV_AUTOPILOT_GENERIC} and {m.type for m in hb} == {MAV.MAV_TYPE_GENERIC}
+    assert [m.custom_mode for m in hb] == [0, 0]
+    assert hb[0].base_mode == MAV.MAV_MODE_FLAG_HIL_ENABLED | MAV.MAV_MODE_FLAG_SAFETY_ARMED  # ACTIVE
+    assert [m.system_status for m in hb] == [MAV.MAV_STATE_ACTIVE, MAV.MAV_STATE_POWEROFF]
+
+
+def test_lockstep_tlog_stamps_are_sim_time_from_the_runs_start(traffic, recorded):
+    d, rec, _ = recorded
     msgs = read_tlog(d / "run.tlog")
-    fins = [m for m in msgs if m.get_type() == "HIL_ACTUATOR_CONTROLS"]
-    # the frames are stored as they were on the wire: signed (incompat flag bit 0, 13-byte signature)
-    assert fins and all(m.get_msgbuf()[2] & 1 and len(m.get_msgbuf()) == 12 + m.get_msgbuf()[1] + 13 for m in fins)
-    # tlog stamps: the receive stamp on the Unix clock, microseconds
-    first_imu = next(i for i, (k, _, _) in enumerate(traffic.payloads) if k == "sensors/imu")
-    imu = next(m for m in msgs if m.get_type() == "HIGHRES_IMU")
-    t_us = (RECV0 + traffic.payloads[first_imu][2] + first_imu + WALL) // 1000
-    assert imu._timestamp == pytest.approx(t_us * 1e-6, abs=1e-6)
+    t0_us = (RECV0 + WALL) // 1000  # run_info, the first payload, was received at RECV0 + 0 + 0
+    assert rec.stats()["tlog_info"]["clock"] == "sim"
+    for m in msgs:
+        t_us = getattr(m, "time_usec", None)
+        if t_us is None and hasattr(m, "time_boot_ms"):
+            t_us = m.time_boot_ms * 1000
+        if t_us is not None:  # every frame stamped with its own sim time (the synthetic run is in order)
+            assert round(m._timestamp * 1e6) == t0_us + t_us, m.get_type()
+    assert msgs[-1]._timestamp - msgs[0]._timestamp == pytest.approx(0.5)  # the simulated 0.5 s
+
+
+def test_realtime_tlog_stamps_are_receive_times(tmp_path, key):
+    tr = make_traffic(0.1, key=key, mode="realtime")
+    with Recorder(tmp_path / "r.rrd", tmp_path / "r.tlog", key=key, wall_offset_ns=WALL) as rec:
+        for k, p, recv in tr.payloads:
+            rec.on_payload(k, p, recv)
+    assert rec.stats()["tlog_info"]["clock"] == "receive"
+    imu = [m for m in read_tlog(tmp_path / "r.tlog") if m.get_type() == "HIGHRES_IMU"]
+    recv = [r for k, _, r in tr.payloads if k == "sensors/imu"]
+    assert [round(m._timestamp * 1e6) for m in imu] == [(r + WALL) // 1000 for r in recv]
+
+
+def _with_origin(traffic, origin: GeodeticOrigin) -> list:
+    """The traffic's payloads with ``geodetic_origin`` in its run_info (as the plant sends it)."""
+    info = traffic.run_info
+    meta = dict(info["meta"], geodetic_origin=origin.as_list())
+    first = ("telemetry/run_info", records.encode("run_info", 0, {k: info[k] for k in (
+        "reference_position_m", "settling_s", "capture_radius_m")}, **meta), 0)
+    assert traffic.payloads[0][0] == "telemetry/run_info"
+    return [first, *traffic.payloads[1:]]
+
+
+def test_pymavlink_log_tools_read_the_tlog_as_meant(tmp_path, key, traffic):
+    origin = GeodeticOrigin(-35.363261, 149.165230, 584.0)  # ArduPilot SITL's home, from run_info
+    with Recorder(tmp_path / "r.rrd", tmp_path / "r.tlog", key=key, wall_offset_ns=WALL) as rec:
+        for k, p, t in _with_origin(traffic, origin):
+            rec.on_payload(k, p, RECV0 + t)
+    tools = Path(sys.executable).parent
+    env = {k: v for k, v in os.environ.items() if k != "MAVLINK20"}  # as a user runs them
+    summary = subprocess.run([sys.executable, str(tools / "mavsummarize.py"), str(tmp_path / "r.tlog")],
+                             capture_output=True, text=True, timeout=60, check=True, env=env, cwd=tmp_path).stdout
+    assert "No GPS data" not in summary
+    lat0, lon0, _ = origin.to_mavlink(traffic.fed["/sensors/dgps/p_TD_T"][1][0])
+    assert f"Travelled from ({lat0 / 1e7}, {lon0 / 1e7})" in summary
+    assert "Total time (mm:ss):   0:00" in summary  # 0.5 s of sim time, whatever the wall clock did
+    dump = subprocess.run([sys.executable, str(tools / "mavlogdump.py"), "--format", "json", "--types",
+                           "GPS_RAW_INT,GLOBAL_POSITION_INT,HEARTBEAT,HIL_ACTUATOR_CONTROLS", str(tmp_path / "r.tlog")],
+                          capture_output=True, text=True, timeout=60, check=True, env=env, cwd=tmp_path).stdout
+    rows = [json.loads(line) for line in dump.splitlines() if line.startswith("{")]
+    kinds = Counter(r["meta"]["type"] for r in rows)
+    assert kinds == {"GPS_RAW_INT": traffic.counts["sensors/dgps"], "GLOBAL_POSITION_INT": traffic.counts["truth/state"],
+                     "HEARTBEAT": 2, "HIL_ACTUATOR_CONTROLS": traffic.counts["cmd/fins"]}
+    pos = [r["data"] for r in rows if r["meta"]["type"] == "GLOBAL_POSITION_INT"]
+    assert all(abs(p["lat"] * 1e-7 - origin.lat_deg) < 1e-3 and abs(p["alt"] * 1e-3 - 584.0 + 6.0) < 0.2 for p in pos)
 
 
 def test_malformed_payloads_are_counted_and_dropped(tmp_path, key):
@@ -267,3 +371,15 @@ def test_record_sequence_gaps_are_counted_per_key(tmp_path):
     assert "seq_lost" not in keys["telemetry/plant"]
     lost = read_recording(tmp_path / "s.rrd").entities["/link/recorder/telemetry/controller"].scalars()[-1, 3]
     assert lost == 4
+
+
+def test_a_stream_without_run_info_is_written_on_the_receive_clock(tmp_path):
+    """Frames wait for run_info (mode, origin); past the limit they go out as received."""
+    enc = Encoder(PLANT)
+    log = RunTlog(tmp_path / "r.tlog", max_pending=3)
+    for i in range(5):
+        log.write(enc.encode(ImuSample(i * 5_000_000, (0.0, 0.0, -9.8), (0.0, 0.0, 0.0))), WALL + i * 1000, i * 5_000_000)
+        assert log.frames == (0 if i < 3 else i + 1)
+    log.close()
+    assert log.clock == "receive"
+    assert [round(m._timestamp * 1e6) for m in read_tlog(tmp_path / "r.tlog")] == [WALL // 1000 + i for i in range(5)]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 
 import numpy as np
 import pytest
@@ -58,19 +59,45 @@ def test_json_metrics_equal_deviation_metrics_on_the_fed_samples(runs, capsys):
     assert not (d / "one" / "latency.png").exists()
 
 
-def test_two_recordings_compare_controlled_and_uncontrolled(runs, capsys):
+def test_two_recordings_compare_controlled_and_uncontrolled(runs, capsys, monkeypatch):
     d, (_, on_path), (off, off_path) = runs
     out_dir = d / "two"
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True)  # a terminal: the progress bar shows
     assert review.main([str(off_path), str(on_path), "--out", str(out_dir)]) == 0
-    err = capsys.readouterr().err
-    assert "reading" in err  # progress on stderr
+    captured = capsys.readouterr()
+    assert "review" in captured.err and "step" in captured.err  # tqdm, on stderr
+    assert "step" not in captured.out and captured.out.startswith(str(off_path))
     for name in ("displacement.png", "fins.png", "report.md"):
         assert (out_dir / name).stat().st_size > 0, name
     report = (out_dir / "report.md").read_text()
     assert "](displacement.png)" in report and "| control | False | True |" in report
     runs_ = [review.Run(review.read_recording(p, review._WANTED)) for p in (on_path, off_path)]
-    assert [r.label for r in runs_] == ["controlled", "uncontrolled"]
+    # legends name each run: scenario, profile (none recorded here), arm, seed
+    assert [r.label for r in runs_] == ["synthetic · profile ? · controlled · seed 1",
+                                        "synthetic · profile ? · uncontrolled · seed 2"]
+    assert f"| | {runs_[1].label} | {runs_[0].label} |" in report
+    assert review.FIN_FORCE_NOTE in report
     assert runs_[1].metrics()["trajectory_digest"] == _expected(off)[1]
+
+
+def test_quiet_and_json_keep_progress_off_stdout(runs, capsys, monkeypatch):
+    d, (_, on_path), _ = runs
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True)
+    assert review.main([str(on_path), "--out", str(d / "q"), "--quiet"]) == 0
+    assert capsys.readouterr().err == ""
+    assert review.main([str(on_path), "--out", str(d / "j"), "--json"]) == 0
+    captured = capsys.readouterr()
+    assert json.loads(captured.out)["recordings"][0]["control"] is True  # stdout: the one JSON object
+
+
+def test_two_runs_that_read_alike_are_told_apart_by_their_files(runs):
+    d, (_, on_path), _ = runs
+    twin = d / "twin" / "on.rrd"
+    twin.parent.mkdir(exist_ok=True)
+    twin.write_bytes(on_path.read_bytes())
+    a, b = (review.Run(review.read_recording(p, review._WANTED)) for p in (on_path, twin))
+    la, lb = review._labels([a, b])
+    assert la != lb and la.startswith(a.label) and "twin/on.rrd" in lb
 
 
 def test_missing_file_exits_2_with_a_message(tmp_path, capsys):
@@ -154,5 +181,56 @@ def test_fin_commands_overrule_a_wrong_run_info(tmp_path):
                          **{**ri["meta"], "control": True})
     tr.payloads = [("telemetry/run_info", lie, 0) if k == "telemetry/run_info" else (k, p, t) for k, p, t in tr.payloads]
     run = review.Run(review.read_recording(_record(tmp_path / "l.rrd", tr, key), review._WANTED))
-    assert run.control is False and run.label == "uncontrolled"
+    assert run.control is False and run.arm == "uncontrolled" and "uncontrolled" in run.label
     assert any("run_info says control=True but the fin commands say control=False" in n for n in run.notes)
+
+
+@pytest.mark.parametrize(("on", "spans"), [
+    ([0, 1, 1, 0, 0, 1], [(0.1, 0.3), (0.5, 0.5)]), ([0, 0, 0, 0, 0, 0], []), ([1, 1, 1, 1, 1, 1], [(0.0, 0.5)])])
+def test_mode_spans_run_from_first_sample_to_the_next_after(on, spans):
+    t = np.arange(6) * 0.1
+    got = review.mode_spans(t, np.asarray(on, bool))
+    assert len(got) == len(spans) and all(g == pytest.approx(w) for g, w in zip(got, spans))
+
+
+def _fin_recording(path, n=400, failsafe_from=250):
+    """Plant records whose forward fin turns through the seam: achieved in [0, 2 pi) as the plant
+    reports it, command in (-pi, pi] one step ahead; fail-safe from record ``failsafe_from`` on;
+    controller records with a degraded watchdog for records 100..149."""
+    with Recorder(path, None, key=None) as rec:
+        rec.on_payload("telemetry/run_info", records.encode(
+            "run_info", 0, {"reference_position_m": [0.0, 0.0, 0.0], "settling_s": 0.0, "capture_radius_m": 1.0},
+            scenario="spin", seed=3, profile="physics", mode="lockstep", control=True), 0)
+        for k in range(n):
+            t = k * 10_000_000
+            true = np.radians([100.0 + 1.5 * k, 40.0 - 1.0 * k])  # fwd 100 -> 698.5 deg, aft 40 -> -359 deg
+            fields = {"p_TD_T": [0.0, 0.01 * k, 0.0], "fin_rad": np.mod(true, 2 * np.pi),
+                      "fin_cmd_rad": np.remainder(true + np.radians(1.5) + np.pi, 2 * np.pi) - np.pi,
+                      "failsafe": float(k >= failsafe_from)}
+            rec.on_payload("telemetry/plant", records.encode("plant", t, fields), k)
+            rec.on_payload("telemetry/controller", records.encode(
+                "controller", t, {"watchdog_mode": 1.0 if 100 <= k < 150 else 0.0, "fin_mode": 1.0}), k)
+            if k % 97 == 0:
+                rec.flush()  # the fins entity must stay continuous across flushes
+    return path
+
+
+def test_fin_angles_are_unwrapped_on_one_turn_in_the_review_and_the_recording(tmp_path):
+    path = _fin_recording(tmp_path / "spin.rrd")
+    run = review.Run(review.read_recording(path, review._WANTED))
+    (t, ach, _, what_a), (_, cmd, _, what_c) = review._fin_traces(run)
+    assert (what_a, what_c) == ("achieved", "commanded")
+    k = np.arange(400)
+    np.testing.assert_allclose(ach[:, 0], 100.0 + 1.5 * k, atol=1e-9)  # through 360 and beyond, no jump
+    np.testing.assert_allclose(ach[:, 1], 40.0 - 1.0 * k, atol=1e-9)
+    np.testing.assert_allclose(cmd - ach, 1.5, atol=1e-9)  # the command one step ahead, on the same turn
+    # the recorder's fins/* entities (what the blueprint shows): the same numbers, across 5 flushes
+    r = review.read_recording(path, ["/fins/forward_deg", "/fins/aft_deg"])
+    fwd, aft = r.entities["/fins/forward_deg"].scalars(), r.entities["/fins/aft_deg"].scalars()
+    np.testing.assert_allclose(fwd, np.stack([cmd[:, 0], ach[:, 0]], axis=1), atol=1e-9)
+    np.testing.assert_allclose(aft, np.stack([cmd[:, 1], ach[:, 1]], axis=1), atol=1e-9)
+    assert run.spans == {"controller degraded": [pytest.approx((1.0, 1.5))], "controller fail-safe": [],
+                         "plant fail-safe": [pytest.approx((2.5, 3.99))]}
+    assert run.label == "spin · physics · controlled · seed 3"
+    out = review.review([path], tmp_path / "out")
+    assert (tmp_path / "out" / "fins.png").stat().st_size > 0 and out["notes"] == [review.FIN_FORCE_NOTE]

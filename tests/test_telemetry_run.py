@@ -9,29 +9,67 @@ summary bit for bit.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
+import threading
+import time
 from pathlib import Path
 
+os.environ["MAVLINK20"] = "1"  # before mavutil is imported: the ground station listens for MAVLink 2
+
+import numpy as np
 import pytest
+from pymavlink import mavutil
 
 from drogue_hil.config import load_config, resolve_scenario_path
+from link.geodetic import GeodeticOrigin
 from telemetry import review
 from telemetry.rrdread import read_recording
-from telemetry.tlog import count_by_type
+from telemetry.tlog import count_by_type, read_tlog
 
 ROOT = Path(__file__).resolve().parents[1]
+_GROUND_STATION: list = []  # what the run fixture's ground station received
 SCENARIO, DURATION_S = "wake", 1.0
 pytestmark = pytest.mark.timeout(180)
+
+
+class GroundStation:
+    """pymavlink listening on udpin at a free port, as MAVProxy does, collecting until POWEROFF."""
+
+    def __init__(self):
+        self.conn = mavutil.mavlink_connection("udpin:127.0.0.1:0", dialect="common")
+        self.port = self.conn.port.getsockname()[1]
+        self.msgs = []
+        self.done = threading.Event()
+        threading.Thread(target=self._run, daemon=True).start()
+
+    def _run(self):
+        deadline = time.monotonic() + 150.0
+        while time.monotonic() < deadline:
+            m = self.conn.recv_match(blocking=True, timeout=0.2)
+            if m is not None:
+                self.msgs.append(m)
+                if m.get_type() == "HEARTBEAT" and m.system_status == mavutil.mavlink.MAV_STATE_POWEROFF:
+                    break
+        self.done.set()
+
+    def of(self, name):
+        return [m for m in self.msgs if m.get_type() == name]
 
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("run")
+    gs = GroundStation()
     p = subprocess.run([sys.executable, "-m", "drogue_hil.cli", "run", SCENARIO, "--mode", "lockstep",
-                        "--duration", repr(DURATION_S), "--out", str(out), "--json"],
+                        "--duration", repr(DURATION_S), "--out", str(out), "--json",
+                        "--gcs", f"udp:127.0.0.1:{gs.port}"],
                        cwd=ROOT, capture_output=True, text=True, timeout=120, check=False)
     assert p.returncode == 0, f"drogue-hil run failed ({p.returncode}):\n{p.stderr[-3000:]}"
+    assert gs.done.wait(10.0), "the ground station never saw the stream's POWEROFF heartbeat"
+    gs.conn.close()
+    _GROUND_STATION.append(gs)
     summary = json.loads((out / "summary.json").read_text())
     assert not summary.get("failed"), summary.get("error")
     assert json.loads(p.stdout) == summary
@@ -115,3 +153,47 @@ def test_review_writes_plots_and_report(run):
     assert "latency" not in reviewed["plots"]  # lockstep: sim time, no wall latency to plot
     report = (d / "report.md").read_text()
     assert "wall-clock latency means nothing" in report and "| differs from summary.json | nothing |" in report
+
+
+def test_a_ground_station_sees_the_drogue_where_the_recording_has_it(run):
+    _, _, files, rec, _ = run
+    (gs,) = _GROUND_STATION
+    stats = files["plant"]["gcs"]
+    assert stats["offered"] == round(DURATION_S * 20) + 1  # 20 Hz of sim time, t = 0 included
+    assert stats["sent_instants"] + stats["dropped"] == stats["offered"] and stats["send_errors"] == 0
+    hb = gs.of("HEARTBEAT")
+    assert {(m.type, m.autopilot) for m in hb} == {(mavutil.mavlink.MAV_TYPE_GENERIC,
+                                                    mavutil.mavlink.MAV_AUTOPILOT_GENERIC)}
+    pos = gs.of("GLOBAL_POSITION_INT")
+    assert len(pos) == len(gs.of("ATTITUDE")) == stats["sent_instants"]
+    assert len(gs.of("NAMED_VALUE_FLOAT")) == 7 * stats["sent_instants"]
+    cfg = load_config(resolve_scenario_path(SCENARIO))
+    origin = GeodeticOrigin(alt_m=cfg.flight.altitude_m)  # the default: PX4 SITL's home at the flight altitude
+    assert rec.run_info()["meta"]["geodetic_origin"] == origin.as_list()
+    plant = rec.entities["/plant/p_TD_T"]
+    at = {int(t) // 1_000_000: p for t, p in zip(plant.t_ns, plant.scalars())}
+    for m in pos:
+        want = origin.to_mavlink(at[m.time_boot_ms])
+        assert abs(m.lat - want[0]) <= 1 and abs(m.lon - want[1]) <= 1 and abs(m.alt - want[2]) <= 1
+
+
+def test_tlog_is_on_sim_time_and_mavsummarize_finds_the_drogue(run):
+    out = run[0]
+    msgs = read_tlog(out / "run.tlog")
+    t0 = msgs[0]._timestamp  # the meeting's heartbeats, at sim time 0
+    steps = [m for m in msgs if m.get_type() == "TIMESYNC"]
+    # each step marker stamped with its own sim time: the plant waits for the controller between steps
+    assert [round((m._timestamp - t0) * 1e6) for m in steps] == [m.ts1 // 1000 for m in steps]
+    assert msgs[-1]._timestamp - t0 == pytest.approx(DURATION_S, abs=0.011)
+    stamps = np.asarray([m._timestamp for m in msgs])
+    assert np.all(np.diff(stamps) >= 0)
+    hb = [m for m in msgs if m.get_type() == "HEARTBEAT"]  # plant (1/1) and controller (1/191)
+    assert {m.get_srcComponent() for m in hb} == {1, 191}
+    assert {(m.type, m.autopilot, m.custom_mode) for m in hb} == {(mavutil.mavlink.MAV_TYPE_GENERIC,
+                                                                    mavutil.mavlink.MAV_AUTOPILOT_GENERIC, 0)}
+    fins = [m for m in msgs if m.get_type() == "HIL_ACTUATOR_CONTROLS"]
+    assert fins and all(-1.0 <= c <= 1.0 for m in fins for c in m.controls)
+    env = {k: v for k, v in os.environ.items() if k != "MAVLINK20"}
+    p = subprocess.run([sys.executable, str(Path(sys.executable).with_name("mavsummarize.py")), str(out / "run.tlog")],
+                       capture_output=True, text=True, timeout=60, check=True, env=env, cwd=out)
+    assert "No GPS data" not in p.stdout and "Travelled from (47.39" in p.stdout, p.stdout

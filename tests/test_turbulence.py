@@ -173,6 +173,42 @@ def test_welch_psd_within_1_db_over_two_decades(severe, long_series):
     assert np.abs(error_db.mean(axis=0)).max() < 0.15  # no overall level bias
 
 
+# --- the paper's printed filter (eq. 25-26, with its sqrt(1/pi)): turbulence.filter = "paper_eq25"
+
+
+@pytest.fixture(scope="module")
+def paper_series(severe):
+    """The long series of the printed filter: same seed, same white noise."""
+    params = dryden_params(6000.0, V, "severe", filter="paper_eq25")
+    dt = 0.1
+    return params, generate(params, 100_000.0, dt, seed=20240)[1]
+
+
+def test_printed_filter_is_the_dryden_series_over_sqrt_pi(severe, long_series, paper_series):
+    params, g = paper_series
+    assert params.filter_gain == pytest.approx(1.0 / np.sqrt(np.pi), rel=1e-15)
+    np.testing.assert_array_equal(params.sigma_mps, severe.sigma_mps)  # the intensity is the spec's
+    np.testing.assert_allclose(g, long_series[1] / np.sqrt(np.pi), rtol=1e-12, atol=1e-12)
+    assert dryden_params(6000.0, V, "severe").filter == "dryden"
+    with pytest.raises(ValueError, match="shaping filter 'eq25'"):
+        dryden_params(6000.0, V, "severe", filter="eq25")
+
+
+def test_printed_filter_variance_is_sigma_squared_over_pi(severe, paper_series):
+    _, g = paper_series
+    np.testing.assert_allclose(g.var(axis=0), severe.sigma_mps**2 / np.pi, rtol=0.05)  # 3.63 m/s rms, severe
+
+
+def test_printed_filter_psd_is_eq_22_24_over_pi(severe, paper_series):
+    _, g = paper_series
+    f_hz, s_hz = welch(g, fs=10.0, nperseg=2048, axis=0)
+    band = (f_hz >= 0.01) & (f_hz <= 1.0)
+    expected = 2.0 * np.pi * dryden_psd(severe, 2.0 * np.pi * f_hz[band]) / np.pi
+    error_db = 10.0 * np.log10(s_hz[band] / expected)
+    assert np.abs(error_db).max() < 1.0
+    assert np.abs(error_db.mean(axis=0)).max() < 0.15
+
+
 def test_lag_one_autocorrelation_of_u(severe, long_series):
     dt, g = long_series
     u = g[:, 0] - g[:, 0].mean()
@@ -289,6 +325,17 @@ def test_main_json_summary(tmp_path, capsys):
     assert summary["scale_length_m"]["u"] == pytest.approx(533.4)
     assert summary["samples"] == 2001 and out.exists()
     assert set(summary["sample_std_mps"]) == {"u", "v", "w"}
+
+
+def test_main_printed_filter_writes_the_series_over_sqrt_pi(tmp_path, capsys):
+    argv = ["--altitude-m", "6000", "--airspeed-mps", "165", "--intensity", "severe",
+            "--duration-s", "5", "--dt-s", "0.01", "--seed", "7", "--json"]
+    assert main(argv + ["--out", str(tmp_path / "d.csv")]) == 0
+    assert main(argv + ["--out", str(tmp_path / "p.csv"), "--filter", "paper_eq25"]) == 0
+    summaries = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert [s["filter"] for s in summaries] == ["dryden", "paper_eq25"]
+    d, p = (np.loadtxt(tmp_path / f, delimiter=",", skiprows=1) for f in ("d.csv", "p.csv"))
+    np.testing.assert_allclose(p[:, 1:], d[:, 1:] / np.sqrt(np.pi), rtol=1e-8, atol=1e-9)  # 10-digit CSV
 
 
 def test_main_reports_bad_intensity_on_stderr(tmp_path, capsys):

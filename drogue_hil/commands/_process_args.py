@@ -9,9 +9,10 @@ import os
 import sys
 from pathlib import Path
 
-from ..config import Config, load_config, resolve_scenario_path
+from ..config import Config, known_profiles, load_config, resolve_scenario_path
 
 DEFAULT_SCENARIO = "combined"
+DEFAULT_PROFILE = "paper"
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
 
@@ -21,6 +22,16 @@ def add_scenario_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mode", choices=("realtime", "lockstep"), help="time mode (default: the config's link.mode)")
     p.add_argument("--duration", type=float, help="simulated time, s (default: the scenario's)")
     p.add_argument("--seed", type=int, help="seed (default: the scenario's)")
+    add_config_args(p)
+
+
+def add_config_args(p: argparse.ArgumentParser) -> None:
+    """``--profile`` and repeatable ``--set KEY=VALUE`` (see docs/parameters.md)."""
+    p.add_argument("--profile", default=DEFAULT_PROFILE,
+                   help=f"parameter profile: {' or '.join(known_profiles())}, or a TOML overlay path "
+                        f"(default {DEFAULT_PROFILE}; docs/parameters.md)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="set any config key, e.g. --set turbulence.intensity=light (repeatable; TOML values)")
 
 
 def add_link_args(p: argparse.ArgumentParser) -> None:
@@ -41,8 +52,14 @@ def add_process_args(p: argparse.ArgumentParser, *, listen_default: bool) -> Non
 
 
 def scenario_config(args) -> Config:
-    cfg = load_config(resolve_scenario_path(args.scenario))
-    if args.duration is not None:
+    cfg = load_config(resolve_scenario_path(args.scenario), profile=getattr(args, "profile", None),
+                      overrides=getattr(args, "overrides", ()))
+    if getattr(args, "seed", None) is not None:  # checked here, before any child process starts
+        from ..config import Scenario
+        from ..schema import checked
+
+        checked(Scenario, "seed", args.seed, source="--seed")
+    if getattr(args, "duration", None) is not None:
         if not args.duration > 0:
             raise ValueError(f"--duration must be positive, got {args.duration}")
         cfg = dataclasses.replace(cfg, scenario=dataclasses.replace(cfg.scenario, duration_s=args.duration))

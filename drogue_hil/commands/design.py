@@ -9,14 +9,15 @@ import sys
 
 import numpy as np
 
-from ..config import load_config, resolve_scenario_path
 from ..design import design, write_gains
+from ._process_args import add_config_args, scenario_config
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("design", help="compute the LQR and observer gains, write the gains file",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("scenario", nargs="?", default="combined", help="scenario name or TOML path")
+    add_config_args(p)
     p.add_argument("--out", help="gains file to write (default: the config's design.gains_file)")
     p.add_argument("--skip-nonlinear-check", action="store_true",
                    help="write the gains without the closed-loop run on the nonlinear plant")
@@ -25,7 +26,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> dict:
-    cfg = load_config(resolve_scenario_path(args.scenario))
+    cfg = scenario_config(args)
     if args.out:
         import dataclasses
 
@@ -76,7 +77,11 @@ def run(args) -> dict:
         "margins": r.margins,
         "nonlinear_check": check,
         "checks": r.checks,
-        "units": "state (m, m, m/s, m/s, rad, rad, rad/s, rad/s), input rad; Q, R as the paper prints them, in these units",
+        "input": cfg.design.input,
+        "units": ("balanced states; inputs: fin force at the drogue over the forward pair's force (checks.force_unit_n), "
+                  "Q from Bryson's rule on (y, z) and the paper's other variables, R = (unit / bryson_force_n)^2"
+                  if cfg.design.input == "force" else
+                  "state (m, m, m/s, m/s, rad, rad, rad/s, rad/s), input rad; Q, R as the paper prints them, in these units"),
     }
 
 

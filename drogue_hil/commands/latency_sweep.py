@@ -17,7 +17,7 @@ import sys
 
 import numpy as np
 
-from ._process_args import scenario_config
+from ._process_args import add_config_args, scenario_config
 
 
 def add_parser(sub) -> None:
@@ -27,6 +27,7 @@ def add_parser(sub) -> None:
     p.add_argument("--latencies", default="0,5,10,20,30,40,60,80", help="one-way latencies, ms, comma-separated")
     p.add_argument("--duration", type=float, default=6.0, help="simulated time per run, s")
     p.add_argument("--seed", type=int, help="seed (default: the scenario's)")
+    add_config_args(p)
     p.add_argument("--growth", type=float, default=3.0, help="instability threshold: fin activity or peak growth")
     p.add_argument("--in-process", action="store_true",
                    help="run in process instead of two lockstep processes (equal sample for sample, faster)")

@@ -16,6 +16,7 @@ from ._process_args import (
     scenario_config,
     write_report,
 )
+from .plant import add_gcs_args
 
 
 def add_parser(sub) -> None:
@@ -29,6 +30,7 @@ def add_parser(sub) -> None:
     p.add_argument("--rrd", type=Path, help="Rerun recording to write (default runs/<run id>/run.rrd)")
     p.add_argument("--out", type=Path, help="output folder (default runs/<run id>/)")
     p.add_argument("--no-record", action="store_true", help="run without the recorder process")
+    add_gcs_args(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run, human=human)
 
@@ -39,18 +41,34 @@ def run(args) -> dict:
 
     cfg = scenario_config(args)
     run_profiles(cfg, args.link_profile, args.latency_ms, args.jitter_ms, args.loss)  # fail here, not in a child
-    link_args = []
+    link_args = ["--profile", args.profile] + [a for o in args.overrides for a in ("--set", o)]
     for flag, v in (("--link-profile", args.link_profile), ("--latency-ms", args.latency_ms),
                     ("--jitter-ms", args.jitter_ms), ("--loss", args.loss)):
         if v is not None:
             link_args += [flag, str(v)]
     opt = RunOptions(scenario=args.scenario, mode=cfg.link.mode, control=not args.no_control,
                      duration_s=args.duration, seed=args.seed, link_args=link_args, listen=args.zenoh_listen,
-                     out_dir=args.out, rrd=args.rrd, record=not args.no_record, quiet=args.json)
+                     out_dir=args.out, rrd=args.rrd, record=not args.no_record, quiet=args.json,
+                     plant_args=gcs_plant_args(args))
     launcher = Launcher(cfg, opt)
     summary = launcher.run()
     write_report(launcher.out / "summary.json", summary)
     return summary
+
+
+def gcs_plant_args(args) -> list[str]:
+    """``--gcs`` / ``--geodetic-origin`` for the plant child, checked here (fail before any child starts)."""
+    from link.gcs import parse_endpoint
+    from link.geodetic import GeodeticOrigin
+
+    out = []
+    if args.gcs is not None:
+        parse_endpoint(args.gcs)
+        out += ["--gcs", args.gcs]
+    if args.geodetic_origin is not None:
+        GeodeticOrigin.parse(args.geodetic_origin)
+        out += ["--geodetic-origin", args.geodetic_origin]
+    return out
 
 
 def human(r: dict) -> str:

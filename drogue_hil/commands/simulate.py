@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ..simulation import simulate
-from ._process_args import scenario_config
+from ._process_args import add_config_args, scenario_config
 
 DEFAULT_SCENARIO = "combined"
 
@@ -22,6 +22,7 @@ def add_parser(sub) -> None:
     p.add_argument("--no-control", action="store_true", help="fins held at trim, no controller")
     p.add_argument("--duration", type=float, help="simulated time, s (default: the scenario's)")
     p.add_argument("--seed", type=int, help="seed (default: the scenario's)")
+    add_config_args(p)
     p.add_argument("--compare", action="store_true",
                    help="also run the uncontrolled twin (same seed) and report suppression_ratio")
     p.add_argument("--plot", type=Path, help="draw y and z deviation against time to this PNG (paper Figs. 17-19)")

@@ -3,7 +3,11 @@ r"""Generate the synthetic strake-fin table from :mod:`plant.fins.model`.
 Usage::
 
     python -m plant.fins.generate_table --out configs/aero/strake_fins.csv \
-        [--step-deg 10] [--ab-step-deg 2] [--ab-max-deg 6] [--incidence-deg 15]
+        [--step-deg 10] [--ab-step-deg 2] [--ab-max-deg 6] [--incidence-deg 15] [--profile physics]
+
+The physics profile's table (the model layers on, see :mod:`plant.fins.model`)::
+
+    python -m plant.fins.generate_table --profile physics --out configs/aero/strake_fins_physics.csv
 
 Writes the CSV (format: :mod:`plant.fins.table`) and, beside it, a JSON sidecar with the same stem
 holding the provenance: generator and version, model parameters, grid, and the CSV's SHA-256.
@@ -55,6 +59,17 @@ def build_table(params: FinModelParams, step_deg: float = 10.0, ab_step_deg: flo
     return table_from_grid(alpha, alpha, delta, data)
 
 
+# Model layers added in generator version 1 without a version bump: recorded only when not at
+# their default (off), so the shipped slender-wing table's sidecar stays byte for byte the same.
+_LAYER_FIELDS = ("vortex_lift", "vortex_kv", "body_interference", "body_radius_forward_m", "body_radius_aft_m",
+                 "q_ratio_forward", "q_ratio_aft", "cn_max")
+
+
+def _recorded_parameters(params: FinModelParams) -> dict:
+    default = asdict(FinModelParams())
+    return {k: v for k, v in asdict(params).items() if k not in _LAYER_FIELDS or v != default[k]}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m plant.fins.generate_table",
                                  description=__doc__.split("\n")[0])
@@ -62,11 +77,21 @@ def main(argv=None) -> int:
     ap.add_argument("--step-deg", type=float, default=10.0, help="shaft-angle step, deg (divides 360)")
     ap.add_argument("--ab-step-deg", type=float, default=2.0, help="alpha and beta step, deg")
     ap.add_argument("--ab-max-deg", type=float, default=6.0, help="alpha and beta span +-, deg")
-    ap.add_argument("--incidence-deg", type=float, default=FinModelParams.incidence_deg,
-                    help="built-in plate incidence i0, deg")
+    ap.add_argument("--incidence-deg", type=float, default=None,
+                    help=f"built-in plate incidence i0, deg (default {FinModelParams.incidence_deg:g}, or the profile's)")
+    ap.add_argument("--profile", default=None,
+                    help="take the fin model (fins.* keys: incidence and model layers) from this profile "
+                         "over configs/stabilization.toml, e.g. physics")
     args = ap.parse_args(argv)
     try:
-        params = replace(FinModelParams(), incidence_deg=args.incidence_deg)
+        params = FinModelParams()
+        if args.profile:
+            from drogue_hil.config import CONFIG_DIR, load_config
+            from drogue_hil.fins_config import fin_model_params
+
+            params = fin_model_params(load_config(CONFIG_DIR / "stabilization.toml", profile=args.profile))
+        if args.incidence_deg is not None:
+            params = replace(params, incidence_deg=args.incidence_deg)
     except ValueError as exc:
         raise SystemExit(f"generate_table: {exc}") from None
     tab = build_table(params, args.step_deg, args.ab_step_deg, args.ab_max_deg)
@@ -76,7 +101,8 @@ def main(argv=None) -> int:
         "generator": "plant.fins.generate_table",
         "generator_version": GENERATOR_VERSION,
         "model": "plant.fins.model (slender-wing strake pairs on rotating rings; see its docstring)",
-        "model_parameters": asdict(params),
+        **({"profile": args.profile} if args.profile else {}),
+        "model_parameters": _recorded_parameters(params),
         "grid": {"alpha_deg": [-args.ab_max_deg, args.ab_max_deg, args.ab_step_deg],
                  "beta_deg": [-args.ab_max_deg, args.ab_max_deg, args.ab_step_deg],
                  "delta_deg": [0.0, 360.0 - args.step_deg, args.step_deg],

@@ -73,6 +73,28 @@ by +-40 % around the ring (6 deg against i0 = 15 deg), which skews the curves an
 extrema by up to ~30 deg. The paper's secondary pitch-moment peaks near 25 and 335 deg are a CFD
 effect this model lacks.
 
+Model layers (all off by default; docs/parameters.md, the physics profile switches them on)
+---------------------------------------------------------------------------------------------
+The slender-wing normal force above is the first layer. Four more, each a parameter, change the
+plate's lift coefficient c (on its own area, perpendicular to the wind; theta = i0 + a_k):
+
+- ``vortex_lift``: Polhamus's leading-edge-suction analogy (NASA TN D-3767, 1966) extended to
+  side edges by Lamar (NASA TN D-7921, 1974): c = K_p theta_p cos^2 theta sinc(theta) + K_v
+  sin theta |sin theta| cos theta, K_p = pi AR / 2 the slender-wing slope, theta_p = theta (or
+  the interference angle below), K_v (``vortex_kv``) the side-edge suction factor (pi in the
+  slender limit AR -> 0). With no leading-edge suction left, the drag due to lift is
+  c tan|theta| instead of the full-suction c^2 / (pi AR).
+- ``body_interference``: slender-body wing-body interference (Pitts, Nielsen & Kaattari, NACA
+  Report 1307, 1957) with the shell radius a at the pair and s = a + b. The potential term's
+  angle becomes k_W(B) i0 + K_W(B) a_k on the panel, plus k_B(W) i0 + K_B(W) a_k carried over
+  onto the body: in all K_W(B) = k_W(B) + k_B(W) times the incidence lift and K_W(B) + K_B(W) =
+  (1 + a/s)^2 times the crossflow lift. See :func:`interference_factors`.
+- ``cn_max``: stall cap on the plate's own lift, |c_panel| <= cn_max (low-aspect-ratio flat plates
+  peak near C_N 1.2-1.4, Hoerner, Fluid-Dynamic Lift, ch. 17), on the local dynamic pressure; the
+  carry-over onto the body is not capped.
+- ``q_ratio_forward``, ``q_ratio_aft``: local over freestream dynamic pressure at the pair (the
+  canopy slows the flow ahead of it), multiplying c last.
+
 Control authority at the paper's condition (q = 9019 Pa, defaults): each pair is a force vector of
 fixed magnitude q S C_k (68.6 N forward, 64.6 N aft at alpha = beta = 0) turned by its ring, so the
 resultant lies between 4 N and 133 N. At the Delta = 90 deg trim with a vertical resultant
@@ -122,12 +144,32 @@ class FinModelParams:
     assembly_length_m: float = 0.245
     cp_chord_fraction: float = 0.5
     cd_plate: float = 0.012
+    vortex_lift: bool = False
+    vortex_kv: float = math.pi
+    body_interference: bool = False
+    body_radius_forward_m: float = 0.1
+    body_radius_aft_m: float = 0.1
+    q_ratio_forward: float = 1.0
+    q_ratio_aft: float = 1.0
+    cn_max: float | None = None
 
     def __post_init__(self):
         for name, value in asdict(self).items():
-            if not isinstance(value, (int, float)) or not math.isfinite(value):
+            if name in _BOOL_FIELDS:
+                if not isinstance(value, bool):
+                    raise ValueError(f"FinModelParams.{name}: expected true or false, got {value!r}")
+                continue
+            if name == "cn_max" and value is None:
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise ValueError(f"FinModelParams.{name}: expected a finite number, got {value!r}")
             object.__setattr__(self, name, float(value))
+        for name in ("vortex_kv", "body_radius_forward_m", "body_radius_aft_m"):
+            if getattr(self, name) < 0.0:
+                raise ValueError(f"FinModelParams.{name} must be >= 0, got {getattr(self, name)}")
+        for name in ("q_ratio_forward", "q_ratio_aft", "cn_max"):
+            if getattr(self, name) is not None and getattr(self, name) <= 0.0:
+                raise ValueError(f"FinModelParams.{name} must be > 0, got {getattr(self, name)}")
         for name in ("s_ref_m2", "c_ref_m", "forward_root_chord_m", "forward_span_m",
                      "aft_root_chord_m", "aft_span_m", "assembly_length_m"):
             if getattr(self, name) <= 0.0:
@@ -171,10 +213,89 @@ class FinModelParams:
         trailing = self.assembly_leading_edge_x_m - self.assembly_length_m
         return trailing + (1.0 - frac) * self.aft_root_chord_m
 
+    @property
+    def layered(self) -> bool:
+        """True if any layer beyond the slender-wing normal force is on (module docstring)."""
+        return (self.vortex_lift or self.body_interference or self.cn_max is not None
+                or self.q_ratio_forward != 1.0 or self.q_ratio_aft != 1.0)
+
+    def body_radius_m(self, fin: int) -> float:
+        return self.body_radius_forward_m if fin == FORWARD else self.body_radius_aft_m
+
+    def q_ratio(self, fin: int) -> float:
+        return self.q_ratio_forward if fin == FORWARD else self.q_ratio_aft
+
     def normal_coefficient_at_zero_crossflow(self, fin: int) -> float:
-        """C_k at alpha = beta = 0: CN_alpha (S_k / S) i0, on q S."""
-        return self.cn_alpha_per_rad(fin) * 2.0 * self.plate_area_m2(fin) / self.s_ref_m2 \
-            * math.radians(self.incidence_deg)
+        """C_k at alpha = beta = 0, on q S: CN_alpha (S_k / S) i0 for the slender wing alone,
+        (S_k / S) times :func:`plate_lift_coefficient` at zero crossflow with the layers."""
+        if not self.layered:
+            return self.cn_alpha_per_rad(fin) * 2.0 * self.plate_area_m2(fin) / self.s_ref_m2 \
+                * math.radians(self.incidence_deg)
+        return 2.0 * self.plate_area_m2(fin) / self.s_ref_m2 * float(plate_lift_coefficient(self, fin, 0.0))
+
+
+_BOOL_FIELDS = ("vortex_lift", "body_interference")
+
+
+def interference_factors(radius_m: float, span_m: float) -> tuple[float, float, float, float]:
+    """Slender-body wing-body interference factors (NACA Report 1307, eq. for K_W(B) and k_W(B)).
+
+    Parameters
+    ----------
+    radius_m : body radius a at the panels, m (>= 0).
+    span_m : exposed panel span b, m (> 0); the semispan from the axis is s = a + b.
+
+    Returns
+    -------
+    (K_WB, k_WB, K_BW, k_BW) : the panels' lift in presence of the body over the lift of the two
+        panels joined, with the body at angle of attack (K_W(B)) or the panels at incidence on a
+        body at zero angle (k_W(B)), and the lift carried over onto the body in each case,
+        K_B(W) = (1 + a/s)^2 - K_W(B), k_B(W) = K_W(B) - k_W(B) (slender-body identities).
+        All 1, 1, 0, 0 at a = 0; K_W(B) -> 2, k_W(B) -> 1 as a/s -> 1.
+    """
+    s = radius_m + span_m
+    r = radius_m / s
+    if r <= 0.0:
+        return 1.0, 1.0, 0.0, 0.0
+    t = 1.0 / r - r
+    K_WB = (2.0 / math.pi) * ((1.0 + r**4) * (0.5 * math.atan(0.5 * t) + 0.25 * math.pi)
+                              - r**2 * (t + 2.0 * math.atan(r))) / (1.0 - r) ** 2
+    lam = 1.0 / r  # s / a
+    asn = math.asin((lam**2 - 1.0) / (lam**2 + 1.0))
+    b_ = (lam**2 + 1.0) ** 2 / (lam**2 * (lam - 1.0) ** 2)
+    c_ = (lam + 1.0) / (lam * (lam - 1.0))
+    k_WB = (0.25 * math.pi**2 * (lam + 1.0) ** 2 / lam**2 + math.pi * b_ * asn - 2.0 * math.pi * c_
+            + b_ * asn**2 - 4.0 * c_ * asn + 8.0 / (lam - 1.0) ** 2 * math.log((lam**2 + 1.0) / (2.0 * lam))) / math.pi**2
+    return K_WB, k_WB, (1.0 + r) ** 2 - K_WB, K_WB - k_WB
+
+
+def plate_lift_coefficient(params: FinModelParams, fin: int, crossflow) -> np.ndarray:
+    """Lift coefficient of one plate on its own area and the freestream q, with the model layers.
+
+    ``crossflow`` is a_k (broadcastable array); theta = i0 + a_k. Without layers: the slender-wing
+    CN_alpha theta. With them (module docstring): the plate's own lift (Polhamus/Lamar form, the
+    interference factors of the panel) capped at ``cn_max``, plus the lift carried over onto the
+    body, times the local dynamic-pressure ratio.
+    """
+    a_k = np.asarray(crossflow, dtype=float)
+    i0 = math.radians(params.incidence_deg)
+    k_p = params.cn_alpha_per_rad(fin)
+    theta = i0 + a_k
+    if params.body_interference:  # panel part (k_W(B), K_W(B)) and carry-over onto the body
+        K_WB, k_WB, K_BW, k_BW = interference_factors(params.body_radius_m(fin), params.span_m(fin))
+    else:
+        K_WB, k_WB, K_BW, k_BW = 1.0, 1.0, 0.0, 0.0
+    shape = np.cos(theta) ** 2 * np.sinc(theta / math.pi) if params.vortex_lift else 1.0  # sin cos^2 / theta
+    panel = k_p * (k_WB * i0 + K_WB * a_k) * shape
+    if params.vortex_lift:
+        s_t = np.sin(theta)
+        panel = panel + params.vortex_kv * s_t * np.abs(s_t) * np.cos(theta)
+    if params.cn_max is not None:  # the plate stalls, the lift it carries over onto the body does not
+        panel = np.clip(panel, -params.cn_max, params.cn_max)
+    c = panel
+    if params.body_interference:
+        c = panel + k_p * (k_BW * i0 + K_BW * a_k) * shape
+    return c * params.q_ratio(fin)
 
 
 def pair_coefficients(params: FinModelParams, fin: int, alpha_rad, beta_rad, delta_rad) -> np.ndarray:
@@ -199,8 +320,16 @@ def pair_coefficients(params: FinModelParams, fin: int, alpha_rad, beta_rad, del
     area_ratio = 2.0 * params.plate_area_m2(fin) / params.s_ref_m2
     ar = params.aspect_ratio(fin)
     crossflow = sb * sd + sa * cb * cd
-    c_n = params.cn_alpha_per_rad(fin) * area_ratio * (math.radians(params.incidence_deg) + crossflow)
-    c_d = params.cd_plate * area_ratio + c_n * c_n / (area_ratio * math.pi * ar)
+    if not params.layered:
+        c_n = params.cn_alpha_per_rad(fin) * area_ratio * (math.radians(params.incidence_deg) + crossflow)
+        c_d = params.cd_plate * area_ratio + c_n * c_n / (area_ratio * math.pi * ar)
+    else:
+        c_n = area_ratio * plate_lift_coefficient(params, fin, crossflow)
+        if params.vortex_lift:  # no leading-edge suction: the force leans back by theta
+            drag_due_to_lift = np.abs(c_n * np.tan(math.radians(params.incidence_deg) + crossflow))
+        else:
+            drag_due_to_lift = c_n * c_n / (area_ratio * math.pi * ar)
+        c_d = params.cd_plate * area_ratio + drag_due_to_lift
     # normal force along n_perp = (n + a x_w) / sqrt(1 - a^2) (n . x_w = -a), drag along -x_w
     inv = 1.0 / np.sqrt(1.0 - crossflow * crossflow)
     ny = (-sd + crossflow * sb) * inv

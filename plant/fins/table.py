@@ -133,6 +133,31 @@ def zero_table() -> FinTableArrays:
     return FinTableArrays(0.0, 1.0, 1, 0.0, 1.0, 1, 0.0, 2.0 * math.pi, 1, np.zeros((2, 1, 1, 1, 6)))
 
 
+def scale_control_increments(tab: FinTableArrays, force_scale: float) -> FinTableArrays:
+    """The table with each pair's control-force increments scaled by ``force_scale``.
+
+    The control-force increment of pair k is its coefficient row minus the mean over its ring
+    angle at the same (alpha, beta), ``dC_k = C_k(alpha, beta, delta) - <C_k(alpha, beta, .)>_delta``
+    (the mean over the periodic delta grid, which is also the mean of the interpolant over the
+    circle). The mean is the part the rings cannot move: the fins' share of the drogue's alpha/beta
+    derivatives and drag. The result is ``<C_k> + force_scale dC_k``. ``force_scale == 1`` returns
+    ``tab`` itself (bit for bit the file's values).
+    """
+    force_scale = float(force_scale)
+    if not math.isfinite(force_scale) or force_scale < 0.0:
+        raise FinTableError(f"force_scale must be finite and >= 0, got {force_scale!r}")
+    if force_scale == 1.0:
+        return tab
+    mean = tab.data.mean(axis=3, keepdims=True)
+    return tab._replace(data=np.ascontiguousarray(mean + force_scale * (tab.data - mean)))
+
+
+def sidecar_path(path) -> str:
+    """The JSON provenance file beside a table (same stem), written by :mod:`plant.fins.generate_table`."""
+    root, _ = os.path.splitext(os.fspath(path))
+    return root + ".json"
+
+
 def write_csv(path, tab: FinTableArrays, float_format: str = "%.17g") -> None:
     """Write a table in the file format above (rows: fin, alpha, beta, delta, delta fastest)."""
     alpha, beta, delta = axes_deg(tab)

@@ -19,7 +19,9 @@ White noise and filter gains
     W. The output variance is then ``(1/pi) int_0^inf |H(i omega)|^2 d omega``, so the gains are
     those of the physics notes, ``H_u = sigma_u sqrt(2 V / L_u) / (s + V / L_u)``: the paper's
     eq. 25-26 (which carry sqrt(1/pi)) times sqrt(pi). The paper's form is the same filter fed
-    with noise of one-sided PSD 1 per rad/s (``R = pi delta``); both give ``sigma^2``.
+    with noise of one-sided PSD 1 per rad/s (``R = pi delta``); both give ``sigma^2``. Driven by
+    the unit-intensity noise instead, the printed filter gives ``sigma^2 / pi``: that reading is
+    ``filter="paper_eq25"`` (:class:`DrydenParams`), kept for comparison.
 Axes and sign of the gust
     ``u, v, w`` are the Dryden longitudinal, lateral and vertical components, aligned with the
     tanker axes as MIL-F-8785C aligns them with the aircraft axes: u along +X_T (forward, against
@@ -37,6 +39,7 @@ Variation along the hose (Taylor's frozen field)
 """
 
 from plant.turbulence.milspec import (
+    FILTERS,
     INTENSITIES,
     SCALE_LENGTH_SPECS,
     DrydenParams,
@@ -62,6 +65,7 @@ from plant.turbulence.track import (
 from plant.turbulence.cli import main, write_turbulence_csv
 
 __all__ = [
+    "FILTERS",
     "INTENSITIES",
     "SCALE_LENGTH_SPECS",
     "DrydenParams",

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from plant.turbulence.filters import generate
-from plant.turbulence.milspec import INTENSITIES, dryden_params
+from plant.turbulence.milspec import FILTERS, INTENSITIES, dryden_params
 
 CSV_COLUMNS = ("t_s", "u_mps", "v_mps", "w_mps")
 
@@ -24,6 +24,7 @@ def write_turbulence_csv(
     dt_s: float,
     seed: int,
     scale_lengths: str = "mil-f-8785c",
+    filter: str = "dryden",
 ) -> dict:
     """Generate a gust series at the drogue (reference) station and write it as CSV.
 
@@ -35,7 +36,7 @@ def write_turbulence_csv(
     ----------
     path : str or Path
         Output file (overwritten).
-    altitude_m, airspeed_mps, intensity, scale_lengths
+    altitude_m, airspeed_mps, intensity, scale_lengths, filter
         See :func:`~plant.turbulence.dryden_params`.
     duration_s, dt_s, seed
         See :func:`~plant.turbulence.generate`.
@@ -46,7 +47,7 @@ def write_turbulence_csv(
         JSON-ready summary: inputs, ``sigma_mps`` and ``scale_length_m`` per component, the
         achieved ``sample_std_mps``, ``samples`` and ``out``.
     """
-    params = dryden_params(altitude_m, airspeed_mps, intensity, scale_lengths)
+    params = dryden_params(altitude_m, airspeed_mps, intensity, scale_lengths, filter=filter)
     t_s, uvw = generate(params, duration_s, dt_s, seed)
     path = Path(path)
     np.savetxt(path, np.column_stack([t_s, uvw]), fmt="%.10g", delimiter=",",
@@ -57,6 +58,7 @@ def write_turbulence_csv(
         "airspeed_mps": params.V_mps,
         "intensity": intensity.strip().lower(),
         "scale_lengths": params.spec,
+        "filter": params.filter,
         "duration_s": float(duration_s),
         "dt_s": float(dt_s),
         "seed": int(seed),
@@ -79,6 +81,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--duration-s", type=float, required=True, help="series length, s")
     parser.add_argument("--dt-s", type=float, required=True, help="sample interval, s")
     parser.add_argument("--seed", type=int, required=True, help="non-negative random seed")
+    parser.add_argument("--filter", default="dryden", choices=FILTERS,
+                        help="shaping-filter normalisation: dryden (variance sigma^2, eq. 22-24) or paper_eq25 "
+                             "(the printed eq. 25 with its 1/sqrt(pi): variance sigma^2/pi)")
     parser.add_argument("--out", required=True, help="output CSV file")
     parser.add_argument("--json", action="store_true", help="print one JSON summary object")
     return parser
@@ -90,7 +95,7 @@ def main(argv=None) -> int:
     try:
         summary = write_turbulence_csv(
             args.out, args.altitude_m, args.airspeed_mps, args.intensity,
-            args.duration_s, args.dt_s, args.seed,
+            args.duration_s, args.dt_s, args.seed, filter=args.filter,
         )
     except (ValueError, OSError) as error:
         print(f"drogue-hil turbulence: error: {error}", file=sys.stderr)

@@ -37,7 +37,7 @@ class ShapingModel(NamedTuple):
     """Continuous Dryden shaping filters: dx = A x dt + B dW, g = C x.
 
     A : (5, 5) 1/s; B : (5, 3) 1/sqrt(s); C : (3, 5) m/s per unit state; P : (5, 5) stationary
-    state covariance (unit sigma, so C P C^T = diag(sigma^2)).
+    state covariance (unit sigma, so C P C^T = diag(series_sigma^2), ``DrydenParams.series_sigma_mps``).
     """
 
     A: np.ndarray
@@ -89,7 +89,7 @@ def shaping_model(params: DrydenParams) -> ShapingModel:
     c_unit = block_diag(*(b[2] for b in blocks))
     p_m = solve_continuous_lyapunov(a_m, -b_m @ b_m.T)
     p_m = 0.5 * (p_m + p_m.T)
-    c_m = params.sigma_mps[:, None] * c_unit
+    c_m = params.series_sigma_mps[:, None] * c_unit  # sigma (times 1/sqrt(pi) for "paper_eq25")
     return ShapingModel(A=a_m, B=b_m, C=c_m, P=p_m)
 
 

@@ -41,6 +41,12 @@ _SCALE_LENGTHS_FT = {
 }
 SCALE_LENGTH_SPECS: tuple[str, ...] = tuple(_SCALE_LENGTHS_FT)
 
+# Shaping-filter normalisation, both driven by unit-intensity white noise (package docstring):
+# "dryden" has the gains that give the spectra of eq. 22-24 (variance sigma^2); "paper_eq25" is the
+# paper's printed filter (eq. 25-26), whose extra sqrt(1/pi) gives variance sigma^2 / pi.
+_FILTER_GAINS = {"dryden": 1.0, "paper_eq25": 1.0 / math.sqrt(math.pi)}
+FILTERS: tuple[str, ...] = tuple(_FILTER_GAINS)
+
 
 def _check_choice(what: str, value: str, choices: tuple[str, ...]) -> str:
     key = value.strip().lower() if isinstance(value, str) else value
@@ -112,12 +118,18 @@ class DrydenParams:
         True airspeed, m/s, > 0 (converts spatial to temporal frequency, omega = V Omega).
     spec : {"mil-f-8785c", "mil-hdbk-1797"}
         Which specification's spectra ``L_m`` belongs to.
+    filter : {"dryden", "paper_eq25"}
+        Shaping-filter normalisation: "dryden" gives a series with the spectra of eq. 22-24
+        (variance sigma^2); "paper_eq25" is the paper's printed eq. 25-26 driven by the same
+        unit-intensity noise, ``filter_gain`` = 1/sqrt(pi) times that series (variance sigma^2/pi).
+        ``dryden_psd`` and ``dryden_autocovariance`` always give eq. 22-24 for ``sigma_mps``.
     """
 
     sigma_mps: np.ndarray
     L_m: np.ndarray
     V_mps: float
     spec: str = "mil-f-8785c"
+    filter: str = "dryden"
     L_spectral_m: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self):
@@ -138,11 +150,22 @@ class DrydenParams:
         object.__setattr__(self, "V_mps", _check_positive("DrydenParams.V_mps", self.V_mps))
         object.__setattr__(self, "spec", spec)
         object.__setattr__(self, "L_spectral_m", spectral)
+        object.__setattr__(self, "filter", _check_choice("shaping filter", self.filter, FILTERS))
+
+    @property
+    def filter_gain(self) -> float:
+        """Output gain of the shaping filter relative to "dryden" (1, or 1/sqrt(pi) for "paper_eq25")."""
+        return _FILTER_GAINS[self.filter]
+
+    @property
+    def series_sigma_mps(self) -> np.ndarray:
+        """RMS of the generated series, m/s: ``sigma_mps * filter_gain``."""
+        return self.sigma_mps * self.filter_gain
 
     def __repr__(self) -> str:
         return (
             f"DrydenParams(sigma_mps={self.sigma_mps.tolist()}, L_m={self.L_m.tolist()}, "
-            f"V_mps={self.V_mps}, spec={self.spec!r})"
+            f"V_mps={self.V_mps}, spec={self.spec!r}, filter={self.filter!r})"
         )
 
 
@@ -151,6 +174,7 @@ def dryden_params(
     airspeed_mps: float,
     intensity: str,
     scale_lengths: str = "mil-f-8785c",
+    filter: str = "dryden",
 ) -> DrydenParams:
     """Dryden parameters for a flight condition above 2000 ft.
 
@@ -164,6 +188,8 @@ def dryden_params(
     scale_lengths : {"mil-f-8785c", "mil-hdbk-1797"}
         MIL-F-8785C: L_u = L_v = L_w = 1750 ft. MIL-HDBK-1797: L_u = 2 L_v = 2 L_w = 1750 ft,
         with that handbook's transverse spectra (identical to MIL-F-8785C's at these altitudes).
+    filter : {"dryden", "paper_eq25"}
+        Shaping-filter normalisation (see :class:`DrydenParams`).
 
     Returns
     -------
@@ -176,4 +202,5 @@ def dryden_params(
         L_m=np.array(_SCALE_LENGTHS_FT[spec]) * FT_M,
         V_mps=_check_positive("airspeed_mps", airspeed_mps),
         spec=spec,
+        filter=filter,
     )

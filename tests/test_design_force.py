@@ -1,0 +1,80 @@
+"""The force-unit design (``design.input = "force"``, drogue_hil.design.design_force): a zero-bias
+trim at the rings' opposition, the fin force at the drogue as the LQR's input, the polar allocation
+in the gains, and the full-plant check."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from drogue_hil import design as D
+from drogue_hil.config import CONFIG_DIR, load_config
+from flight_controller.allocation import PolarAllocation
+from plant.dynamics import rhs
+from plant.model import make_work
+
+SETS = ["design.input=force", "design.bryson_position_m=0.25", "design.bryson_force_n=50",
+        "design.disturbance_states=false"]
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return load_config(CONFIG_DIR / "scenarios" / "bow_wave.toml", overrides=SETS)
+
+
+@pytest.fixture(scope="module")
+def trimmed(cfg):
+    return D.trim(cfg)
+
+
+def test_trim_opposes_the_rings_and_leaves_only_the_pairs_difference(cfg, trimmed):
+    model, env, tab, u0, eq = trimmed
+    assert abs((u0[1] - u0[0]) % (2 * math.pi) - math.pi) < 1e-9
+    f_f, f_a = (D.drogue_qs_n(model, env, eq) * c for c in D.pair_force_coefficients(tab))
+    qs = D.drogue_qs_n(model, env, eq)
+    c = D.fin_function(tab)(0.0, 0.0, u0[0], u0[1])
+    # without crossflow the net fin force is the pairs' difference (4 N), not their sum (133 N)
+    assert qs * math.hypot(c[1], c[2]) == pytest.approx(abs(f_f - f_a), abs=0.5)
+    # at the trim's own angle of attack (the opposed pairs' couple tilts the drogue ~1 deg) the
+    # plates' crossflow adds some: still a tenth of the sum
+    c = D.fin_function(tab)(eq.alpha_rad, eq.beta_rad, u0[0], u0[1])
+    assert qs * math.hypot(c[1], c[2]) < 0.12 * (f_f + f_a)
+
+
+def test_force_input_puts_one_newton_on_the_drogue(cfg, trimmed):
+    model, env, tab, u0, eq = trimmed
+    fi = D.force_input(cfg, model, env, tab, eq, u0)
+    work = make_work(model.n)
+    y = eq.state()
+    ydot = np.zeros_like(y)
+    base = D.fin_function(tab)(eq.alpha_rad, eq.beta_rad, u0[0], u0[1])
+    rhs(0.0, y, ydot, model, env, base, work)
+    f0 = work.F_aero_T.copy()
+    for j, axis in ((0, 1), (1, 2)):  # F_y starboard -> tanker Y, F_z down -> tanker Z (drogue ~ level)
+        rhs(0.0, y, ydot, model, env, base + fi.coefficients_per_n[:, j], work)
+        df = work.F_aero_T - f0
+        assert df[axis] == pytest.approx(1.0, abs=0.05)
+        assert np.hypot(*np.delete(df, axis)) < 0.05
+    # the aft pair counts with its quasi-static equivalent at the forward station: weaker there
+    # (its couple tilts the drogue against it), by the ratio of the two stations' DC compliances
+    raw = D.pair_force_coefficients(tab)
+    assert 0.5 * raw[1] / raw[0] < fi.force_ratio < raw[1] / raw[0]
+
+
+def test_force_design_is_stable_on_the_full_plant_and_ships_a_polar_allocation(cfg):
+    r = D.design(cfg)
+    g = r.gains
+    assert isinstance(g.allocation, PolarAllocation)
+    assert g.input_names == ("f_y", "f_z")
+    assert r.checks["full_order_closed_loop_radius"] < 1.0
+    assert min(m["delay_margin_ms"] for m in r.margins) >= 40.0
+    np.testing.assert_allclose(g.u_trim_rad, r.u_trim)
+    # Bryson's rule in the law's unit (the forward pair's force): R = (unit / F_max)^2
+    assert g.lqr_R[0, 0] == pytest.approx((r.checks["force_unit_n"] / 50.0) ** 2)
+    with_d = D.design(dataclasses.replace(cfg, design=dataclasses.replace(cfg.design, disturbance_states=True)))
+    assert with_d.gains.n_states == g.n_states + 2
+    # the disturbance states are cancelled one for one (feedforward): their K columns are the identity
+    np.testing.assert_allclose(with_d.gains.K[:, -2:], np.eye(2))
