@@ -7,7 +7,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
-# Real-time processes must not let OpenBLAS spin threads on the 2 cores (physics notes).
+# Real-time processes must not let OpenBLAS spin threads on the 2 cores (docs/physics.md).
 export OPENBLAS_NUM_THREADS := 1
 export MPLBACKEND := Agg
 
@@ -30,8 +30,10 @@ validate: $(STAMP)
 sweep: $(STAMP)
 	$(BIN)/drogue-hil equilibrium --config configs/validation_ro2010.toml --sweep --plot runs/equilibrium_sweep.png
 
-# Two workers, one test file each at a time (module fixtures built once); see README "What make test checks".
+# Two workers, one test file each at a time (module fixtures built once); see README "What make test
+# checks". The kernels are compiled once first: on a fresh clone both workers would compile them at once.
 test: $(STAMP)
+	$(BIN)/python tools/warm_kernels.py
 	$(BIN)/python -m pytest -n 2 --dist loadfile
 
 test-slow: $(STAMP)

@@ -82,7 +82,7 @@ class Drogue:
     cm_alpha_per_deg: float = param(-0.00411, unit="1/deg", min=-1.0, max=1.0, doc="Table 4")
     cy_beta_per_deg: float = param(-0.00226, unit="1/deg", min=-1.0, max=1.0, doc="Table 5 (C_c beta)")
     cn_beta_per_deg: float = param(0.00411, unit="1/deg", min=-1.0, max=1.0,
-                                   doc="Table 5, sign for standard body axes (see configs/README)")
+                                   doc="Table 5, sign for standard body axes (see docs/physics.md)")
     cm_q_per_rad: float = param(-6.0, unit="1/rad", min=-100.0, max=0.0,
                                 doc="pitch damping on q c/(2V); paper silent, estimate")
     cn_r_per_rad: float = param(-6.0, unit="1/rad", min=-100.0, max=0.0, doc="yaw damping on r c/(2V)")

@@ -58,6 +58,8 @@ GROUPS = (
     ("att", ("pitch", "yaw"), ("rad", "rad"), 100.0, 0.05),
     ("imu", ("omega_z", "omega_y"), ("rad/s", "rad/s"), 200.0, 0.05),
 )
+# the observer's measurement noise, rms, in GROUPS order (m, m, rad, rad, rad/s, rad/s)
+MEASUREMENT_SIGMA = np.array([0.02, 0.02, math.radians(0.1), math.radians(0.1), 1e-3, 1e-3])
 
 
 def fin_function(tab):
@@ -166,11 +168,13 @@ class Linearization:
 
 
 def linearize(model, env, tab, u0: np.ndarray, eq: Equilibrium, eps: float = 1e-6, *,
-              fin_fn=None, u_nominal=None, du_eps: float = 1e-5) -> Linearization:
+              fin_fn=None, u_nominal=None, du_eps: float = 1e-5, pre_fn=None) -> Linearization:
     """Central-difference Jacobians of the right-hand side and of the outputs at the trim.
 
     The inputs are the ring angles ``u0`` (rad) unless ``fin_fn(alpha, beta, u) -> (6,)`` gives
-    the fin increments of another input vector ``u`` (linearized about ``u_nominal``, steps ``du_eps``).
+    the fin increments of another input vector ``u`` (linearized about ``u_nominal``, steps ``du_eps``);
+    ``pre_fn(u)``, if given, is called first at every evaluation (to set inputs that act through
+    the environment, such as a gust).
     """
     n = model.n
     if fin_fn is None:
@@ -194,6 +198,8 @@ def linearize(model, env, tab, u0: np.ndarray, eq: Equilibrium, eps: float = 1e-
         return y
 
     def evaluate(z, u):
+        if pre_fn is not None:
+            pre_fn(u)
         y = to_state(z)
         ydot = np.zeros_like(y)
         rhs(0.0, y, ydot, model, env, np.zeros(6), work)  # alpha, beta of this state
@@ -240,13 +246,17 @@ def linearize(model, env, tab, u0: np.ndarray, eq: Equilibrium, eps: float = 1e-
     return Linearization(A, B, C, D, y0)
 
 
-def reduce_to_physical_state(lin: Linearization, order: int = 8) -> control.StateSpace:
+def reduce_to_physical_state(lin: Linearization, order: int = 8, output_scale=None) -> control.StateSpace:
     """Balanced truncation, then the basis in which the state is the paper's LQR state.
 
+    ``output_scale`` (len(OUTPUT_NAMES),): each output's unit for the balancing (e.g. its sensor's
+    noise), so that metres and radians per second weigh alike; None: SI units as they are.
     Returns a continuous StateSpace with states STATE_NAMES and outputs OUTPUT_NAMES.
     """
-    full = control.ss(lin.A, lin.B, lin.C, lin.D)
+    w = np.ones(lin.C.shape[0]) if output_scale is None else 1.0 / np.asarray(output_scale, dtype=float)
+    full = control.ss(lin.A, lin.B, w[:, None] * lin.C, w[:, None] * lin.D)
     red = control.balred(full, order, method="matchdc")
+    red = control.ss(red.A, red.B, np.asarray(red.C) / w[:, None], np.asarray(red.D) / w[:, None])
     if order == len(STATE_NAMES):
         T = red.C[: len(STATE_NAMES)]
         if np.linalg.cond(T) > 1e10:
@@ -453,7 +463,22 @@ def design_force(cfg: Config, progress=None) -> DesignResult:
         return ring(a, b, u0[0], u0[1]) + M @ u
 
     say("linearizing the full model (force input)")
-    lin = linearize(model, env, tab, u0, eq, fin_fn=fin_fn, u_nominal=np.zeros(2), du_eps=1e-3)
+    gust_inputs = d.disturbance_states and DISTURBANCE_INPUT == "gust"
+    if gust_inputs:
+        # the gust at the drogue (v, w in tanker axes, m/s) as two more inputs: it acts through the
+        # drogue's (and the fins') angles of attack, not where a fin force does
+        env_g, track = _gust_environment(env)
+
+        def set_gust(u):
+            track[:, 1] = u[2]
+            track[:, 2] = u[3]
+
+        lin = linearize(model, env_g, tab, u0, eq, fin_fn=lambda a, b, u: fin_fn(a, b, u[:2]),
+                        u_nominal=np.zeros(4), du_eps=1e-3, pre_fn=set_gust)
+        lin_gust = lin
+        lin = Linearization(lin.A, lin.B[:, :2], lin.C, lin.D[:, :2], lin.y_trim)
+    else:
+        lin = linearize(model, env, tab, u0, eq, fin_fn=fin_fn, u_nominal=np.zeros(2), du_eps=1e-3)
     if np.max(np.linalg.eigvals(lin.A).real) >= 0:
         raise RuntimeError("the linearized plant at trim is not stable; balanced reduction needs a stable model")
     checked = [lin]
@@ -471,10 +496,15 @@ def design_force(cfg: Config, progress=None) -> DesignResult:
         lin_design = Linearization(*(0.5 * (getattr(lin, k) + getattr(lin90, k)) for k in ("A", "B", "C", "D")),
                                    lin.y_trim)
     say("reducing")
-    red = reduce_to_physical_state(lin_design, d.reduced_order)
+    red = reduce_to_physical_state(lin_gust if gust_inputs else lin_design, d.reduced_order,
+                                   BALANCE_SCALE if SCALED_REDUCTION else None)
     dt = 1.0 / d.controller_rate_hz
     disc = control.sample_system(red, dt, method="zoh")
     Ad, Bd, Cd = np.asarray(disc.A), np.asarray(disc.B), np.asarray(disc.C)
+    Bw = Bd[:, 2:4] if gust_inputs else Bd[:, :2]  # where the disturbance states enter
+    Bd = Bd[:, :2]
+    if gust_inputs:
+        red = control.ss(red.A, red.B[:, :2], red.C, red.D[:, :2])
     order = Ad.shape[0]
     f_ref = d.bryson_force_n if d.bryson_force_n > 0 else fi.pair_force_n[0] + fi.pair_force_n[1]
     Q8 = np.diag([1.0 / d.bryson_position_m ** 2] * 2 + [d.q_velocity] * 2 + [d.q_angle] * 2 + [d.q_rate] * 2)
@@ -488,14 +518,22 @@ def design_force(cfg: Config, progress=None) -> DesignResult:
     tau = d.disturbance_tau_s if d.disturbance_tau_s > 0 else _gust_time_constant_s(cfg)
     n_d = 2 if d.disturbance_states else 0
     a_d = math.exp(-dt / tau)
-    A = np.block([[Ad, Bd[:, :n_d]], [np.zeros((n_d, order)), a_d * np.eye(n_d)]])
+    A = np.block([[Ad, Bw[:, :n_d]], [np.zeros((n_d, order)), a_d * np.eye(n_d)]])
     B = np.vstack([Bd, np.zeros((n_d, 2))])
-    Kf = np.hstack([K, d.disturbance_feedforward * np.eye(2)[:, :n_d]])
+    if gust_inputs:
+        # the optimal response to the Gauss-Markov gust: the LQR on the plant with the (stable,
+        # uncontrollable) gust states appended, the same Q on the plant and none on the gust
+        Qg = np.zeros((order + n_d, order + n_d))
+        Qg[:order, :order] = Q
+        Kg, _, _ = control.dlqr(A, B, Qg + 1e-12 * np.trace(Q) * np.eye(order + n_d), R)
+        Kf = np.hstack([K, d.disturbance_feedforward * np.asarray(Kg)[:, order:]])
+    else:
+        Kf = np.hstack([K, d.disturbance_feedforward * np.eye(2)[:, :n_d]])
     rows = {name: i for i, name in enumerate(OUTPUT_NAMES)}
     sel = [rows[m] for _, ms, _, _, _ in GROUPS for m in ms]
     Cm = np.hstack([Cd[sel], np.zeros((len(sel), n_d))])
-    meas_sigma = np.array([0.02, 0.02, math.radians(0.1), math.radians(0.1), 1e-3, 1e-3])
-    q_d = (d.disturbance_sigma_n / fi.unit_n) ** 2 * (1.0 - a_d * a_d)
+    meas_sigma = MEASUREMENT_SIGMA
+    q_d = ((GUST_SIGMA_MPS if gust_inputs else d.disturbance_sigma_n / fi.unit_n) ** 2) * (1.0 - a_d * a_d)
     G = np.hstack([np.eye(order + n_d), B])
     process = np.diag(np.concatenate([np.full(order, d.observer_state_noise), np.full(n_d, q_d),
                                       np.full(2, d.observer_input_noise_rad ** 2)]))
@@ -514,8 +552,8 @@ def design_force(cfg: Config, progress=None) -> DesignResult:
         k += m
     scale = np.array([5.0, 5.0, 10.0, 10.0, 0.5, 0.5, 5.0, 5.0])
     x_dev_max = np.array([float(np.max(scale / np.maximum(np.abs(Cx[:, j]), 1e-12))) for j in range(order)])
-    x_dev_max = np.concatenate([np.minimum(x_dev_max, 1e4), np.full(n_d, 8.0)])
-    names = tuple(f"balanced_{i + 1}" for i in range(order)) + ("d_f_y", "d_f_z")[:n_d]
+    x_dev_max = np.concatenate([np.minimum(x_dev_max, 1e4), np.full(n_d, 40.0 if gust_inputs else 8.0)])
+    names = tuple(f"balanced_{i + 1}" for i in range(order)) + (("d_v", "d_w") if gust_inputs else ("d_f_y", "d_f_z"))[:n_d]
     Qa = np.zeros((order + n_d, order + n_d))
     Qa[:order, :order] = Q
     hyst = max(d.allocation_hysteresis_n / fi.unit_n, d.allocation_hysteresis_hole * abs(1.0 - fi.force_ratio))
@@ -542,6 +580,27 @@ def design_force(cfg: Config, progress=None) -> DesignResult:
                            f"servos (closed-loop spectral radius {rho_full:.4f} >= 1). Raise design.reduced_order "
                            f"or design.observer_input_noise_rad, or soften the weights")
     return DesignResult(gains, red, disc, np.asarray(cl_eig), margins, eq, u0, lin, checks)
+
+
+SCALED_REDUCTION = False
+# the outputs' units for the balanced reduction (OUTPUT_NAMES order): the sensors' noise where
+# measured, 5 cm/s on v, w, 0.1 deg on alpha, beta, 1 m/s^2 on the specific force
+BALANCE_SCALE = np.array([0.02, 0.02, 0.05, 0.05, math.radians(0.1), math.radians(0.1), 1e-3, 1e-3,
+                          math.radians(0.1), math.radians(0.1), 1.0, 1.0])
+DISTURBANCE_INPUT = "force"
+GUST_SIGMA_MPS = 5.0
+
+
+def _gust_environment(env):
+    """``env`` with a uniform, steady gust on the drogue alone, and the (2, 3) array that sets it (m/s)."""
+    from plant.environment import ON_GUST, ON_GUST_DROGUE_ONLY
+    from plant.turbulence.track import GustTrack
+
+    on = env.on.copy()
+    on[ON_GUST] = 1
+    on[ON_GUST_DROGUE_ONLY] = 1
+    track = np.zeros((2, 3))
+    return env._replace(on=on, gust=GustTrack(0.0, 1.0, track, 1.0, 0.0)), track
 
 
 def _gust_time_constant_s(cfg: Config) -> float:
@@ -585,7 +644,7 @@ def design(cfg: Config, progress=None) -> DesignResult:
     rows = {name: i for i, name in enumerate(OUTPUT_NAMES)}
     sel = [rows[m] for _, ms, _, _, _ in GROUPS for m in ms]
     Cm = np.asarray(disc.C)[sel]
-    meas_sigma = np.array([0.02, 0.02, math.radians(0.1), math.radians(0.1), 1e-3, 1e-3])
+    meas_sigma = MEASUREMENT_SIGMA
     # process noise: the disturbances act like an unknown fin input (0.05 rad rms per tick) plus a
     # little on every state
     G = np.hstack([np.eye(order), Bd])

@@ -17,7 +17,7 @@ Wiring of a run, in one place:
 * the children die with the launcher (``PR_SET_PDEATHSIG``), and every child still alive when the
   run ends, fails or is interrupted is terminated, then killed.
 
-The summary merges the children's reports into the run summary of DESIGN.md.
+The summary merges the children's reports into the run summary (docs/design.md).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Run metrics of DESIGN.md: deviation of the drogue from its reference, capture check, digest."""
+"""Run metrics (docs/design.md, Run summary JSON): deviation of the drogue from its reference, capture check, digest."""
 
 from __future__ import annotations
 

@@ -38,18 +38,40 @@ def emit_json(obj: dict) -> None:
 
 
 class Progress:
-    """A one-line progress indicator on stderr (silent when ``quiet``)."""
+    """Progress of a long command: a tqdm bar on stderr for work of ``total`` units, with a line
+    of status text (never on stdout, so ``--json`` stays one object).
 
-    def __init__(self, total: int, label: str, quiet: bool = False):
-        self.total = max(int(total), 1)
-        self.label = label
-        self.quiet = quiet or not sys.stderr.isatty()
-        self.done = 0
+    ``quiet`` turns it off. On a terminal it redraws in place; in a log file it writes a line at
+    most every ``log_interval_s`` seconds. ``message(text)`` sets the status text (set-up stages,
+    simulated time); ``advance(n)`` moves the bar by ``n`` units.
+    """
+
+    def __init__(self, total: float, desc: str, *, unit: str = "it", quiet: bool = False,
+                 log_interval_s: float = 5.0):
+        from tqdm import tqdm
+
+        tty = sys.stderr.isatty()
+        self._bar = tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, disable=quiet, leave=tty,
+                         mininterval=0.2 if tty else log_interval_s, dynamic_ncols=tty,
+                         bar_format=None if tty else "{desc}: {n:.1f}/{total:.1f} {unit} [{elapsed}] {postfix}")
+
+    def message(self, text: str) -> None:
+        self._bar.set_postfix_str(text, refresh=True)
+
+    def advance(self, n: float = 1.0) -> None:
+        self._bar.update(n)
 
     def step(self, what: str = "") -> None:
-        self.done += 1
-        if not self.quiet:
-            sys.stderr.write(f"\r{self.label}: {self.done}/{self.total} {what}   ")
-            sys.stderr.flush()
-            if self.done >= self.total:
-                sys.stderr.write("\n")
+        """One unit done; ``what`` is the status text."""
+        self._bar.update(1)
+        if what:
+            self._bar.set_postfix_str(what, refresh=False)
+
+    def close(self) -> None:
+        self._bar.close()
+
+    def __enter__(self) -> Progress:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

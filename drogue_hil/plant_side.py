@@ -271,7 +271,7 @@ class PlantSide:
 
     # results -----------------------------------------------------------------------------------
     def summary(self) -> dict:
-        """Run metrics of DESIGN.md from the recorded drogue positions (plus the plant's counters)."""
+        """Run metrics (docs/design.md) from the recorded drogue positions (plus the plant's counters)."""
         cfg, s = self.cfg, self.setup
         self.max_drift = max(self.max_drift, self.plant.link_length_error())
         t, p = np.asarray(self.series.t_s), np.asarray(self.series.p_D_T)

@@ -155,7 +155,7 @@ def load_controller(cfg: Config):
 
 def simulate(cfg: Config, *, control: bool = True, seed: int | None = None, duration_s: float | None = None,
              progress=None, up=None, down=None, prepared: Prepared | None = None) -> dict:
-    """Run a scenario in process; returns the summary of DESIGN.md plus recorded series.
+    """Run a scenario in process; returns the run summary (docs/design.md) plus recorded series.
 
     The plant side (:class:`drogue_hil.plant_side.PlantSide`) and the controller side
     (:class:`flight_controller.runner.ControllerSide`) are the very objects the two processes run;

@@ -5,7 +5,7 @@ spins on ``time.monotonic_ns()`` for the last stretch (the OS wakes a sleeper up
 microseconds late; spinning absorbs that). Each process measures its own loop: lateness of every
 wake-up against its deadline, the period between consecutive wake-ups, and deadline misses.
 
-``SCHED_FIFO`` removes the VM's occasional multi-millisecond stalls (physics notes); it is asked
+``SCHED_FIFO`` removes the VM's occasional multi-millisecond stalls (docs/physics.md); it is asked
 for, and when refused the loop runs anyway and says so in its report.
 
 Garbage collection: :func:`freeze_setup` before a loop, :func:`gc_quiet` around it.

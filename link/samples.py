@@ -4,7 +4,7 @@ These are the SI-unit values that :mod:`link.messages` maps onto MAVLink 2 frame
 and hashable (vectors are stored as tuples of floats), so two samples compare equal exactly when
 their values are equal, which is what the lockstep-equals-in-process check relies on.
 
-Frames and conventions (DESIGN.md, "Physics"):
+Frames and conventions (docs/design.md, "Frames and naming"):
 
 * ``T``: tanker axes, origin at the tanker CG, X forward, Y right, Z down.
 * ``D``: drogue body axes, X forward along its axis, Y starboard, Z down.

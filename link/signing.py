@@ -14,7 +14,7 @@ Key sources
 * a fresh random key per run: :func:`generate_key` (the launcher hands it to its children through
   the environment variable).
 
-pymavlink behaviour worth knowing (measured, see physics-notes): a receiver *without* a key accepts
+pymavlink behaviour worth knowing (measured, see docs/physics.md): a receiver *without* a key accepts
 signed frames without checking them, so the command receiver must always be given the key.
 """
 

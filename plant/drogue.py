@@ -1,6 +1,6 @@
 """Drogue terms: attitude kinematics, aerodynamic loads (paper eq. 29) and rigid-body rotation.
 
-The drogue's CG is the last hose node (the simplest consistent coupling of DESIGN.md): translation
+The drogue's CG is the last hose node (the simplest consistent coupling, docs/physics.md): translation
 is shared with node n, so the hose load acts through the CG and only aerodynamic moments turn the
 drogue. Body axes: X forward along the drogue axis, Y starboard, Z down. ``q_TB`` is the unit
 quaternion (w, x, y, z) rotating body vectors into tanker axes.

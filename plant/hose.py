@@ -17,7 +17,7 @@ import math
 import numpy as np
 from .jit import inline_kernel
 
-# Hoerner-type coefficients as tabulated by RflySimAAR (see physics notes), with nu = mu / rho.
+# Hoerner-type coefficients as tabulated by RflySimAAR (docs/physics.md), with nu = mu / rho.
 
 
 @inline_kernel

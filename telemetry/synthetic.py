@@ -27,7 +27,7 @@ from link.samples import (
 )
 from link.signing import SigningKey
 
-#: Full rates of the bench, Hz (DESIGN.md): stream -> rate.
+#: Full rates of the bench, Hz (docs/design.md, Messages): stream -> rate.
 RATES_HZ = {"imu": 200, "attitude": 100, "dgps": 20, "fins": 100, "truth": 100, "plant": 100, "controller": 100}
 
 

@@ -494,7 +494,7 @@ def test_our_rules_are_at_least_as_strict_as_zenoh():
 
 
 def test_link_imports_no_other_room():
-    """DESIGN.md: link imports neither plant, flight_controller, telemetry nor the orchestration."""
+    """docs/design.md: link imports neither plant, flight_controller, telemetry nor the orchestration."""
     import subprocess
     import sys
     code = ("import sys, link.messages, link.keys, link.impairments, link.signing, link.sequence;"

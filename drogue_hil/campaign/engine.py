@@ -56,8 +56,11 @@ def _local_cluster(workers: int | None):
     from dask.distributed import LocalCluster
 
     n = workers or os.cpu_count() or 1
-    return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                        silence_logs=logging.ERROR, env={"OPENBLAS_NUM_THREADS": "1"})
+    # on loopback only; its HTTP (diagnostics) server on a free port, so that a second cluster
+    # on the machine neither clashes nor warns
+    return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                        dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR,
+                        env={"OPENBLAS_NUM_THREADS": "1"})
 
 
 @contextlib.contextmanager

@@ -22,6 +22,7 @@ def add_parser(sub) -> None:
     p.add_argument("--skip-nonlinear-check", action="store_true",
                    help="write the gains without the closed-loop run on the nonlinear plant")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=run, human=human)
 
 
@@ -32,9 +33,9 @@ def run(args) -> dict:
 
         cfg = dataclasses.replace(cfg, design=dataclasses.replace(cfg.design, gains_file=args.out))
 
-    def progress(msg):
-        if not args.json:
-            print(f"design: {msg}", file=sys.stderr)
+    def progress(msg):  # on stderr, with --json too (stdout holds only the JSON object)
+        if not args.quiet:
+            print(f"design: {msg}", file=sys.stderr, flush=True)
 
     import dataclasses
     import os

@@ -50,6 +50,7 @@ def add_parser(sub) -> None:
     p.add_argument("--plot", type=Path, help="draw the hose shapes (side view) to this PNG")
     p.add_argument("--shape", action="store_true", help="include the node positions in the JSON")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=run, human=human)
 
 
@@ -122,7 +123,7 @@ def run(args) -> dict:
             result.pop("hose_shape_m", None)
         return result
     rows = []
-    progress = Progress(len(SWEEP_SPEEDS_KT) * len(SWEEP_ALTITUDES_FT), "equilibrium sweep", quiet=args.json)
+    progress = Progress(len(SWEEP_SPEEDS_KT) * len(SWEEP_ALTITUDES_FT), "equilibrium sweep", quiet=args.quiet)
     for alt_ft in SWEEP_ALTITUDES_FT:
         for kt in SWEEP_SPEEDS_KT:
             c = with_condition(cfg, altitude_m=alt_ft * FT_TO_M, speed_kt=float(kt), segments=args.segments)

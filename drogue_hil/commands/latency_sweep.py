@@ -31,7 +31,8 @@ def add_parser(sub) -> None:
     p.add_argument("--growth", type=float, default=3.0, help="instability threshold: fin activity or peak growth")
     p.add_argument("--in-process", action="store_true",
                    help="run in process instead of two lockstep processes (equal sample for sample, faster)")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--json", action="store_true", help="print one JSON object (progress stays on stderr)")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=run, human=human, mode=None)
 
 
@@ -68,7 +69,7 @@ def run(args) -> dict:
         lat = [0.0] + lat
     lat.sort()
     cfg = scenario_config(args)
-    say = (lambda m: None) if args.json else (lambda m: print(f"latency-sweep: {m}", file=sys.stderr))
+    say = (lambda m: None) if args.quiet else (lambda m: print(f"latency-sweep: {m}", file=sys.stderr, flush=True))
     say("design margins (full linear plant with servos)")
     margins = design(cfg).margins
     dm = min(m["delay_margin_ms"] for m in margins)

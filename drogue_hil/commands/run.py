@@ -1,7 +1,7 @@
 """``drogue-hil run``: plant, flight controller and recorder as separate processes.
 
 Starts the three processes, waits for them to meet over Zenoh, runs the scenario, stops them and
-prints the run summary (DESIGN.md). Files go to ``runs/<run id>/`` (or beside ``--rrd``): the
+prints the run summary (docs/design.md). Files go to ``runs/<run id>/`` (or beside ``--rrd``): the
 Rerun recording, the MAVLink .tlog, each process's report and log, and ``summary.json``.
 """
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -27,27 +26,33 @@ def add_parser(sub) -> None:
                    help="also run the uncontrolled twin (same seed) and report suppression_ratio")
     p.add_argument("--plot", type=Path, help="draw y and z deviation against time to this PNG (paper Figs. 17-19)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=run, human=human)
 
 
 def run(args) -> dict:
+    from ..output import Progress
+
     cfg = scenario_config(args)
+    runs = 2 if args.compare else 1
+    with Progress(runs * cfg.scenario.duration_s, f"simulate {cfg.meta.name}", unit="s sim", quiet=args.quiet) as bar:
+        def progress(msg: str) -> None:
+            # set-up stages as text (equilibrium, meshes, compilation on a cold cache); each
+            # simulated second moves the bar
+            if msg.startswith("t = "):
+                bar.advance(1.0)
+            bar.message(msg)
 
-    def progress(msg: str) -> None:
-        if not args.json and sys.stderr.isatty():
-            sys.stderr.write(f"\r{cfg.meta.name}: {msg}   ")
-            sys.stderr.flush()
-
-    result = simulate(cfg, control=not args.no_control, seed=args.seed, progress=progress)
-    twin = None
-    if args.compare:
-        twin = simulate(cfg, control=False, seed=args.seed, progress=progress)
-        result["uncontrolled"] = {k: twin[k] for k in ("peak_deviation_m", "rms_deviation_m", "final_deviation_m",
-                                                       "within_capture_radius", "trajectory_digest")}
-        result["suppression_ratio"] = suppression_ratio(result["peak_deviation_m"]["radial"],
-                                                        twin["peak_deviation_m"]["radial"])
-    if not args.json and sys.stderr.isatty():
-        sys.stderr.write("\n")
+        bar.message("setting up (equilibrium, meshes; kernels compile on first use)")
+        result = simulate(cfg, control=not args.no_control, seed=args.seed, progress=progress)
+        twin = None
+        if args.compare:
+            bar.message("the uncontrolled twin")
+            twin = simulate(cfg, control=False, seed=args.seed, progress=progress)
+            result["uncontrolled"] = {k: twin[k] for k in ("peak_deviation_m", "rms_deviation_m", "final_deviation_m",
+                                                           "within_capture_radius", "trajectory_digest")}
+            result["suppression_ratio"] = suppression_ratio(result["peak_deviation_m"]["radial"],
+                                                            twin["peak_deviation_m"]["radial"])
     if args.plot:
         plot_deviation(args.plot, result, twin)
         result["plot"] = str(args.plot)

@@ -33,7 +33,7 @@ def _vector(name: str, value, n: int) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class SensorTruth:
-    """What the sensors measure, at one instant (tanker axes = inertial, DESIGN.md frames).
+    """What the sensors measure, at one instant (tanker axes = inertial; frames in docs/design.md).
 
     Attributes
     ----------

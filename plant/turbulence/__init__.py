@@ -17,7 +17,7 @@ White noise and filter gains
     delta(tau)`` (two-sided PSD 1 in the ``S(omega) = int R(tau) exp(-i omega tau) d tau``
     convention), i.e. the continuous system ``dx = A x dt + B dW`` with a standard Wiener process
     W. The output variance is then ``(1/pi) int_0^inf |H(i omega)|^2 d omega``, so the gains are
-    those of the physics notes, ``H_u = sigma_u sqrt(2 V / L_u) / (s + V / L_u)``: the paper's
+    those of docs/physics.md, ``H_u = sigma_u sqrt(2 V / L_u) / (s + V / L_u)``: the paper's
     eq. 25-26 (which carry sqrt(1/pi)) times sqrt(pi). The paper's form is the same filter fed
     with noise of one-sided PSD 1 per rad/s (``R = pi delta``); both give ``sigma^2``. Driven by
     the unit-intensity noise instead, the printed filter gives ``sigma^2 / pi``: that reading is

@@ -20,7 +20,7 @@ MIN_ALTITUDE_FT = 2000.0
 MAX_ALTITUDE_FT = 80000.0
 
 # MIL-F-8785C Fig. 7 read at these altitudes (the same break points JSBSim tabulates). The rows
-# at 7,500-35,000 ft are the physics notes' table. The 1,750 ft point only serves interpolation
+# at 7,500-35,000 ft are the table in docs/physics.md. The 1,750 ft point only serves interpolation
 # between 2,000 and 3,750 ft.
 _TABLE_ALTITUDE_FT = np.array(
     [1750.0, 3750.0, 7500.0, 15000.0, 25000.0, 35000.0, 45000.0, 55000.0, 65000.0, 75000.0, 80000.0]
