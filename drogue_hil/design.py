@@ -21,7 +21,7 @@ With ``design.input = "force"`` (:func:`design_force`) the same steps run in for
 trim is the rings' opposition (zero-bias: the net fin force is the pairs' difference, a few N),
 the LQR's input is the fin force at the drogue (normalized by the forward pair's force; the law's
 polar allocation, :class:`flight_controller.allocation.PolarAllocation`, turns a request into
-ring angles), Bryson weights, and optional disturbance states for an unknown force at the drogue.
+ring angles), Bryson weights, and optional gust states in the observer (the gust at the drogue).
 :func:`design` is a function of the configuration alone, callable per campaign grid point.
 """
 
@@ -445,11 +445,13 @@ def design_force(cfg: Config, progress=None) -> DesignResult:
     3. Balanced reduction, LQR with Bryson weights: position ``bryson_position_m``, force
        ``bryson_force_n`` (0: the pairs' sum), the paper's other variables ``q_velocity``,
        ``q_angle``, ``q_rate``.
-    4. Two disturbance states d (Gauss-Markov, tau ``disturbance_tau_s``, sigma
-       ``disturbance_sigma_n``): an unknown force at the drogue, entering where the fins' does.
-       The observer estimates them from the achieved fin force; the law cancels them
-       (u = -K x - d, the column of K), capped at the disc by the allocation. Against a slowly
-       varying force this makes the position loop offset-free on DGPS.
+    4. Two gust states d (``design.disturbance_states``; Gauss-Markov, tau ``disturbance_tau_s``,
+       sigma ``disturbance_sigma_n`` of the gust's force on the drogue, in m/s of gust): the
+       lateral and vertical gust at the drogue, entering the model as the gust does (linearized
+       as two more inputs), the balanced reduction then weighting each output by its sensor's
+       noise. The observer estimates them; the law answers with the LQR's optimal response to
+       them (``disturbance_feedforward`` x the K columns of the plant with the stable,
+       uncontrollable gust states appended).
     """
     d = cfg.design
     say = progress or (lambda m: None)
@@ -463,11 +465,13 @@ def design_force(cfg: Config, progress=None) -> DesignResult:
         return ring(a, b, u0[0], u0[1]) + M @ u
 
     say("linearizing the full model (force input)")
-    gust_inputs = d.disturbance_states and DISTURBANCE_INPUT == "gust"
+    gust_inputs = d.disturbance_states
     if gust_inputs:
         # the gust at the drogue (v, w in tanker axes, m/s) as two more inputs: it acts through the
-        # drogue's (and the fins') angles of attack, not where a fin force does
+        # drogue's (and the fins') angles of attack, not where a fin force does, and turns the
+        # drogue into the wind (per metre of displacement ~3x the yaw a fin force gives)
         env_g, track = _gust_environment(env)
+        gust_force = _gust_force_per_mps(model, env_g, track, eq)
 
         def set_gust(u):
             track[:, 1] = u[2]
@@ -496,12 +500,20 @@ def design_force(cfg: Config, progress=None) -> DesignResult:
         lin_design = Linearization(*(0.5 * (getattr(lin, k) + getattr(lin90, k)) for k in ("A", "B", "C", "D")),
                                    lin.y_trim)
     say("reducing")
-    red = reduce_to_physical_state(lin_gust if gust_inputs else lin_design, d.reduced_order,
-                                   BALANCE_SCALE if SCALED_REDUCTION else None)
+    if gust_inputs:
+        # balanced on the outputs in units of their sensors' noise: in SI units the truncation keeps
+        # the metres and drops what the gyros and the attitude see of the gust (yaw 38 %, yaw rate
+        # 75 % rms error at 24-40 states), and the observer, trusting those sensors most, then
+        # reads the position wrongly (2-3x laterally, 0.19 m rms with the fins at trim)
+        lin_red = Linearization(lin_design.A, np.hstack([lin_design.B, lin_gust.B[:, 2:]]), lin_design.C,
+                                np.hstack([lin_design.D, lin_gust.D[:, 2:]]), lin.y_trim)
+        red = reduce_to_physical_state(lin_red, d.reduced_order, BALANCE_SCALE)
+    else:
+        red = reduce_to_physical_state(lin_design, d.reduced_order)
     dt = 1.0 / d.controller_rate_hz
     disc = control.sample_system(red, dt, method="zoh")
     Ad, Bd, Cd = np.asarray(disc.A), np.asarray(disc.B), np.asarray(disc.C)
-    Bw = Bd[:, 2:4] if gust_inputs else Bd[:, :2]  # where the disturbance states enter
+    Bw = Bd[:, 2:4]  # where the gust states enter (empty without them)
     Bd = Bd[:, :2]
     if gust_inputs:
         red = control.ss(red.A, red.B[:, :2], red.C, red.D[:, :2])
@@ -528,14 +540,16 @@ def design_force(cfg: Config, progress=None) -> DesignResult:
         Kg, _, _ = control.dlqr(A, B, Qg + 1e-12 * np.trace(Q) * np.eye(order + n_d), R)
         Kf = np.hstack([K, d.disturbance_feedforward * np.asarray(Kg)[:, order:]])
     else:
-        Kf = np.hstack([K, d.disturbance_feedforward * np.eye(2)[:, :n_d]])
+        Kf = K
     rows = {name: i for i, name in enumerate(OUTPUT_NAMES)}
     sel = [rows[m] for _, ms, _, _, _ in GROUPS for m in ms]
     Cm = np.hstack([Cd[sel], np.zeros((len(sel), n_d))])
     meas_sigma = MEASUREMENT_SIGMA
-    q_d = ((GUST_SIGMA_MPS if gust_inputs else d.disturbance_sigma_n / fi.unit_n) ** 2) * (1.0 - a_d * a_d)
+    # the gust states in m/s: disturbance_sigma_n is the rms of the gust's force on the drogue
+    sigma_d = d.disturbance_sigma_n / gust_force if gust_inputs else np.zeros(0)
+    q_d = sigma_d ** 2 * (1.0 - a_d * a_d)
     G = np.hstack([np.eye(order + n_d), B])
-    process = np.diag(np.concatenate([np.full(order, d.observer_state_noise), np.full(n_d, q_d),
+    process = np.diag(np.concatenate([np.full(order, d.observer_state_noise), q_d,
                                       np.full(2, d.observer_input_noise_rad ** 2)]))
     say("observer")
     Lall, _, obs_eig = control.dlqe(A, G, Cm, process, np.diag(meas_sigma ** 2))
@@ -552,8 +566,8 @@ def design_force(cfg: Config, progress=None) -> DesignResult:
         k += m
     scale = np.array([5.0, 5.0, 10.0, 10.0, 0.5, 0.5, 5.0, 5.0])
     x_dev_max = np.array([float(np.max(scale / np.maximum(np.abs(Cx[:, j]), 1e-12))) for j in range(order)])
-    x_dev_max = np.concatenate([np.minimum(x_dev_max, 1e4), np.full(n_d, 40.0 if gust_inputs else 8.0)])
-    names = tuple(f"balanced_{i + 1}" for i in range(order)) + (("d_v", "d_w") if gust_inputs else ("d_f_y", "d_f_z"))[:n_d]
+    x_dev_max = np.concatenate([np.minimum(x_dev_max, 1e4), np.full(n_d, 40.0)])
+    names = tuple(f"balanced_{i + 1}" for i in range(order)) + ("gust_v", "gust_w")[:n_d]
     Qa = np.zeros((order + n_d, order + n_d))
     Qa[:order, :order] = Q
     hyst = max(d.allocation_hysteresis_n / fi.unit_n, d.allocation_hysteresis_hole * abs(1.0 - fi.force_ratio))
@@ -582,13 +596,26 @@ def design_force(cfg: Config, progress=None) -> DesignResult:
     return DesignResult(gains, red, disc, np.asarray(cl_eig), margins, eq, u0, lin, checks)
 
 
-SCALED_REDUCTION = False
 # the outputs' units for the balanced reduction (OUTPUT_NAMES order): the sensors' noise where
 # measured, 5 cm/s on v, w, 0.1 deg on alpha, beta, 1 m/s^2 on the specific force
 BALANCE_SCALE = np.array([0.02, 0.02, 0.05, 0.05, math.radians(0.1), math.radians(0.1), 1e-3, 1e-3,
                           math.radians(0.1), math.radians(0.1), 1.0, 1.0])
-DISTURBANCE_INPUT = "force"
-GUST_SIGMA_MPS = 5.0
+def _gust_force_per_mps(model, env_g, track, eq) -> np.ndarray:
+    """(2,) aerodynamic force on the drogue at trim per m/s of gust at it, (lateral, vertical), N s/m."""
+    work = make_work(model.n)
+    y = eq.state()
+    ydot = np.zeros_like(y)
+    out = []
+    for axis in (1, 2):
+        f = []
+        for v in (1.0, -1.0):
+            track[:] = 0.0
+            track[:, axis] = v
+            rhs(0.0, y, ydot, model, env_g, np.zeros(6), work)
+            f.append(work.F_aero_T[axis])
+        out.append(abs(f[0] - f[1]) / 2.0)
+    track[:] = 0.0
+    return np.array(out)
 
 
 def _gust_environment(env):

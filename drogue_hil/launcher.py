@@ -163,7 +163,10 @@ class Launcher:
                                             self.out / "controller.log")
         if o.record:
             rrd = Path(o.rrd) if o.rrd else self.out / "run.rrd"
-            rec = _cli() + ["record", "--prefix", self.keys.prefix, "--connect", self.endpoint,
+            # normal scheduling, niced: at SCHED_IDLE a recorder on a busy machine gets no CPU at all
+            # (the run's tail is lost, or it cannot even stop); the realtime loops run SCHED_FIFO
+            # where allowed, above any niced process
+            rec = _cli() + ["record", "--sched", "other", "--prefix", self.keys.prefix, "--connect", self.endpoint,
                             "--out", str(self.out), "--rrd", str(rrd), "--tlog", str(self.out / "run.tlog"),
                             "--key-env", self.cfg.link.signing_key_env, "--stats", str(self.out / "recorder.json")]
             self.children["recorder"] = Child("recorder", rec, self.out / "recorder.json", self.out / "recorder.log")
@@ -188,7 +191,10 @@ class Launcher:
         except subprocess.TimeoutExpired:
             self._say(f"{c.name} did not stop on SIGTERM within {grace_s:g} s: killing it")
             c.proc.kill()
-            c.proc.wait(5)
+            try:
+                c.proc.wait(60)
+            except subprocess.TimeoutExpired:  # reaped by the kernel eventually; never crash the summary
+                self._say(f"{c.name} (pid {c.proc.pid}) has not exited 60 s after SIGKILL")
 
     def run(self) -> dict:
         cfg = self.cfg

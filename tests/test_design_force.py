@@ -7,6 +7,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import control
 import numpy as np
 import pytest
 
@@ -75,6 +76,40 @@ def test_force_design_is_stable_on_the_full_plant_and_ships_a_polar_allocation(c
     # Bryson's rule in the law's unit (the forward pair's force): R = (unit / F_max)^2
     assert g.lqr_R[0, 0] == pytest.approx((r.checks["force_unit_n"] / 50.0) ** 2)
     with_d = D.design(dataclasses.replace(cfg, design=dataclasses.replace(cfg.design, disturbance_states=True)))
-    assert with_d.gains.n_states == g.n_states + 2
-    # the disturbance states are cancelled one for one (feedforward): their K columns are the identity
-    np.testing.assert_allclose(with_d.gains.K[:, -2:], np.eye(2))
+    gd = with_d.gains
+    assert gd.n_states == g.n_states + 2 and gd.state_names[-2:] == ("gust_v", "gust_w")
+    assert with_d.checks["full_order_closed_loop_radius"] < 1.0
+    # the gust states answer the gust: a steady gust to starboard (down) pushes the drogue to
+    # starboard (down), so the law's response to an estimated +1 m/s, u = -K d, pushes back
+    ff = -gd.K[:, -2:]
+    assert ff[0, 0] < 0.0 and ff[1, 1] < 0.0
+    assert abs(ff[0, 1]) < 0.2 * abs(ff[0, 0]) and abs(ff[1, 0]) < 0.2 * abs(ff[1, 1])
+
+
+def test_balancing_in_sensor_units_keeps_what_the_gyros_see_of_a_gust(cfg, trimmed):
+    """With the outputs in SI units the truncation keeps metres and drops the yaw rate a gust at
+    the drogue makes; in units of the sensors' noise the 24-state model keeps both."""
+    model, env, tab, u0, eq = trimmed
+    env_g, track = D._gust_environment(env)
+    ring = D.fin_function(tab)
+
+    def set_gust(u):
+        track[:, 1], track[:, 2] = u[0], u[1]
+
+    lin = D.linearize(model, env_g, tab, u0, eq, fin_fn=lambda a, b, u: ring(a, b, u0[0], u0[1]),
+                      u_nominal=np.zeros(2), du_eps=1e-3, pre_fn=set_gust)
+    t = np.arange(0.0, 4.0, 0.01)
+    u = np.vstack([np.sin(1.3 * t) + 0.5 * np.sin(4.1 * t), np.cos(0.7 * t)])  # m/s
+    rows = [D.OUTPUT_NAMES.index(k) for k in ("y", "yaw", "omega_z")]
+    full = control.forced_response(control.ss(lin.A, lin.B, lin.C[rows], lin.D[rows]), T=t, U=u).outputs
+
+    def error(scale):
+        red = D.reduce_to_physical_state(lin, 24, scale)
+        y = control.forced_response(control.ss(red.A, red.B, red.C[rows], red.D[rows]), T=t, U=u).outputs
+        return np.std(y - full, axis=1) / np.std(full, axis=1)
+
+    assert np.all(error(D.BALANCE_SCALE) < 0.05)
+    assert error(None)[2] > 0.15  # yaw rate, SI units (25 % here, 75 % on a Dryden gust)
+    # a steady gust at the drogue: its static displacement (0.035 m per m/s sideways)
+    dc = np.asarray(control.dcgain(control.ss(lin.A, lin.B, lin.C[:2], lin.D[:2])))
+    assert dc[0, 0] == pytest.approx(0.0346, rel=0.1) and dc[1, 1] == pytest.approx(0.0144, rel=0.1)

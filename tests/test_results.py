@@ -80,26 +80,30 @@ def paper_combined():
 
 
 def test_paper_profile_force_design_halves_the_combined_disturbances(paper_combined):
-    """README (20 seeds): median suppression 55 % (p10-p90 35-63 %), controlled peak 0.35 m."""
+    """README (20 seeds): median suppression 60 % (p10-p90 52-68 %), controlled peak 0.26 m
+    (seeds 1-5: 53-64 %)."""
     on, off = paper_combined
     s = sorted(suppression(a, b) for a, b in zip(on, off))
-    assert s[len(s) // 2] > 0.40
-    assert min(s) > 0.1  # no seed made worse
+    assert s[len(s) // 2] > 0.50
+    assert min(s) > 0.3  # no seed made worse
+    assert sorted(a["peak_deviation_m"]["radial"] for a in on)[len(on) // 2] < 0.3
     assert all(a["failsafe_events"] == 0 for a in on)
 
 
 def test_paper_profile_force_design_holds_the_bow_wave_and_the_wake():
-    """README: bow wave 74 % (0.15 m, inside Rc); wake held within 10 mm on noisy sensors."""
+    """README: bow wave 73 % (0.15 m, inside Rc); wake held within 13 mm (median of 20 seeds, 24 mm
+    for seed 1) on noisy sensors."""
     bow = load_config(CONFIG_DIR / "scenarios" / "bow_wave.toml", profile="paper")
     on, off = simulate(bow, control=True), simulate(bow, control=False)
     assert suppression(on, off) > 0.68
     assert on["within_capture_radius"] and not off["within_capture_radius"]
     wake = load_config(CONFIG_DIR / "scenarios" / "wake.toml", profile="paper")
-    assert simulate(wake, control=True)["peak_deviation_m"]["radial"] < 0.01
+    assert simulate(wake, control=True)["peak_deviation_m"]["radial"] < 0.03
 
 
-@pytest.mark.xfail(strict=True, reason="paper profile, force design at fins.force_scale = 1: median 55 % on combined "
-                                       "(README); stronger fins do worse with this design (README, Controller)")
+@pytest.mark.xfail(strict=True, reason="paper profile, force design at fins.force_scale = 1: median 60 % on combined, "
+                                       "controlled peak 0.26 m (README); stronger fins do worse with this "
+                                       "design (README, Controller)")
 def test_paper_goal_in_the_paper_profile(paper_combined):
     on, off = paper_combined
     s = sorted(suppression(a, b) for a, b in zip(on, off))

@@ -69,7 +69,7 @@ def run(args) -> dict:
         lat = [0.0] + lat
     lat.sort()
     cfg = scenario_config(args)
-    say = (lambda m: None) if args.quiet else (lambda m: print(f"latency-sweep: {m}", file=sys.stderr, flush=True))
+    say = (lambda m: None) if getattr(args, "quiet", False) else (lambda m: print(f"latency-sweep: {m}", file=sys.stderr, flush=True))
     say("design margins (full linear plant with servos)")
     margins = design(cfg).margins
     dm = min(m["delay_margin_ms"] for m in margins)
