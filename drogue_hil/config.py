@@ -228,15 +228,18 @@ class Design:
                                   doc="force design: Bryson's largest force (R = 1/this^2; about the Fig. 10 plates' "
                                       "authority, kept fixed so that stronger fins only widen the saturation); "
                                       "0 = the two pairs' sum at the configured fins")
-    disturbance_states: bool = param(True, doc="force design: two Gauss-Markov states for an unknown force at the "
-                                                "drogue, estimated and cancelled (feedforward)")
+    disturbance_states: bool = param(True, doc="force design: two Gauss-Markov states for the lateral and vertical "
+                                                "gust at the drogue, entering the model as the gust does; the "
+                                                "observer estimates them, the law answers with the LQR's response")
     disturbance_tau_s: float = param(0.0, unit="s", min=0.0, max=1000.0,
                                      doc="force design: correlation time of the disturbance states; 0 = L/V of the "
                                          "MIL-F-8785C scale length at the flight condition")
     disturbance_sigma_n: float = param(40.0, unit="N", min=0.0, max=1e5,
-                                       doc="force design: rms of the disturbance force the observer expects")
+                                       doc="force design: rms of the gust's force on the drogue the observer "
+                                           "expects (turned into m/s of gust by the linearization)")
     disturbance_feedforward: float = param(1.0, min=0.0, max=2.0,
-                                           doc="force design: fraction of the estimated disturbance force cancelled")
+                                           doc="force design: fraction of the LQR's response to the estimated gust "
+                                               "that the law applies")
     force_trim_relative_deg: float = param(180.0, unit="deg", min=90.0, max=180.0,
                                            doc="force design: trim's aft minus forward ring angle (180: the "
                                                "rings opposed, least net force; less: a bias away from the "
@@ -329,15 +332,22 @@ def known_profiles() -> list[str]:
     return sorted(p.stem for p in PROFILE_DIR.glob("*.toml"))
 
 
-def resolve_profile_path(name_or_path: str) -> Path:
-    """A profile overlay: a name under ``configs/profiles/`` or a TOML path."""
+def resolve_named_toml(name_or_path: str, folder: Path, what: str, source: str, key: str = "") -> Path:
+    """A TOML path as given, or ``<folder>/<name>.toml``; else a :class:`ConfigError` from
+    ``source``/``key`` listing the names known in ``folder``."""
     p = Path(name_or_path)
     if p.suffix == ".toml" and p.exists():
         return p
-    cand = PROFILE_DIR / f"{name_or_path}.toml"
+    cand = folder / f"{name_or_path}.toml"
     if cand.exists():
         return cand
-    raise ConfigError("--profile", "", f"no such profile {name_or_path!r} (known: {', '.join(known_profiles())})")
+    known = sorted(q.stem for q in folder.glob("*.toml"))
+    raise ConfigError(source, key, f"no such {what} file nor name {name_or_path!r} (known: {', '.join(known)})")
+
+
+def resolve_profile_path(name_or_path: str) -> Path:
+    """A profile overlay: a name under ``configs/profiles/`` or a TOML path."""
+    return resolve_named_toml(name_or_path, PROFILE_DIR, "profile", "--profile")
 
 
 def parse_override(text: str) -> tuple[list[str], object]:
@@ -457,14 +467,7 @@ def config_relative(path: str) -> Path:
 
 def resolve_scenario_path(name_or_path: str) -> Path:
     """A path as given, or a scenario name under ``configs/scenarios/``."""
-    p = Path(name_or_path)
-    if p.suffix == ".toml" and p.exists():
-        return p
-    cand = CONFIG_DIR / "scenarios" / f"{name_or_path}.toml"
-    if cand.exists():
-        return cand
-    known = sorted(q.stem for q in (CONFIG_DIR / "scenarios").glob("*.toml"))
-    raise ConfigError(name_or_path, "", f"no such scenario file, nor a scenario name (known: {', '.join(known)})")
+    return resolve_named_toml(name_or_path, CONFIG_DIR / "scenarios", "scenario", name_or_path)
 
 
 def resolve_config_path(name_or_path: str) -> Path:

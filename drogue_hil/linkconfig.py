@@ -9,7 +9,7 @@ from pathlib import Path
 from link.impairments import NONE, LinkProfile, LinkProfileError
 from link.signing import SigningKey, SigningKeyError
 
-from .config import CONFIG_DIR, Config, config_relative
+from .config import CONFIG_DIR, Config, config_relative, resolve_named_toml
 from .schema import ConfigError, read_toml
 
 PROFILE_DIR = CONFIG_DIR / "links"
@@ -18,14 +18,7 @@ _DIRECTIONS = ("up", "down")
 
 def resolve_profile_path(name_or_path: str) -> Path:
     """A profile file: a path as given, or a name under ``configs/links/``."""
-    p = Path(name_or_path)
-    if p.suffix == ".toml" and p.exists():
-        return p
-    cand = PROFILE_DIR / f"{name_or_path}.toml"
-    if cand.exists():
-        return cand
-    known = sorted(q.stem for q in PROFILE_DIR.glob("*.toml"))
-    raise ConfigError(name_or_path, "link.profile", f"no such link profile file or name (known: {', '.join(known)})")
+    return resolve_named_toml(name_or_path, PROFILE_DIR, "link profile", name_or_path, "link.profile")
 
 
 def load_profiles(name_or_path: str) -> tuple[LinkProfile, LinkProfile]:

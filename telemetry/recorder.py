@@ -583,9 +583,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--key-env", default=DEFAULT_KEY_ENV, metavar="VAR",
                    help=f"environment variable holding the signing key as hex (default {DEFAULT_KEY_ENV})")
     p.add_argument("--flush-s", type=float, default=FLUSH_PERIOD_S, help="flush period, s (default 0.5)")
-    p.add_argument("--sched", choices=("idle", "other"), default="idle",
-                   help="idle (default): SCHED_IDLE, the recorder runs only on CPU time the loops leave "
-                        "over; other: normal scheduling (with --nice)")
+    p.add_argument("--sched", choices=("idle", "other"), default="other",
+                   help="other (default): normal scheduling, niced (--nice); idle: SCHED_IDLE, the recorder "
+                        "runs only on CPU time nothing else wants (on a busy machine: none, and it falls behind)")
     p.add_argument("--quiet", action="store_true",
                    help="no progress bar on stderr (it shows only on a terminal: not in a run's recorder.log)")
     p.add_argument("--nice", type=int, default=NICE, metavar="N",

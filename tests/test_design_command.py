@@ -38,9 +38,9 @@ def test_gains_that_pass_the_linear_checks_but_wander_are_refused(tmp_path):
     cfg = tmp_path / "strong_fins.toml"
     cfg.write_text(f'base = "{CONFIG_DIR / "scenarios" / "combined.toml"}"\n[fins]\ntable = "{table}"\n'
                    f'[design]\nq_position = 1.0e3\ngains_file = "{gains}"\n')
-    # the ring-angle design this case was found with (the default paper profile's force design
-    # holds it); the profile's own gains file must not be the one overwritten
-    rc, _, err = design(str(cfg), "--set", "design.input=ring_angle", "--set", f"design.gains_file={gains}")
+    # the base configuration's ring-angle design this case was found with (no profile: the paper
+    # profile's force design holds it, and its gains file must not be the one overwritten)
+    rc, _, err = design(str(cfg), "--profile", "", "--set", f"design.gains_file={gains}")
     assert rc == 2
     assert "not the nonlinear plant" in err and "Nothing written" in err
     assert not gains.exists() and not list(tmp_path.glob("*.candidate.toml"))

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -119,17 +120,23 @@ def _wait_running(tmp_path: Path, timeout_s: float = 120.0) -> dict:
     raise TimeoutError("plant and controller never both started running")
 
 
-def test_controller_killed_plant_flies_on_in_failsafe(tmp_path):
-    # peer timeout 3 s: the plant declares the controller lost 3 s after its last heartbeat
+def _run_and_kill_controller(tmp_path: Path) -> tuple[int, dict]:
+    """A 5 s realtime wake run whose controller is SIGKILLed as soon as both loops run: (exit code, summary)."""
     p = _start_run(tmp_path, "wake", "--mode", "realtime", "--duration", "5.0", "--no-record")
     try:
         pids = _wait_running(tmp_path)
         os.kill(pids["controller"]["pid"], signal.SIGKILL)
-        out, err = p.communicate(timeout=RUN_TIMEOUT_S)
+        out, _ = p.communicate(timeout=RUN_TIMEOUT_S)
     finally:
         if p.poll() is None:
             p.kill()
-    summary = json.loads(out)
+            p.wait(30)
+    return p.returncode, json.loads(out)
+
+
+def test_controller_killed_plant_flies_on_in_failsafe(tmp_path):
+    # peer timeout 3 s: the plant declares the controller lost 3 s after its last heartbeat
+    returncode, summary = _run_and_kill_controller(tmp_path)
     assert summary["processes"]["controller"]["exit"] == "killed by SIGKILL"
     assert summary["duration_s"] == pytest.approx(5.0)  # the run completed
     assert summary["failsafe"]["plant_events"] >= 1  # the servo fail-safe tripped
@@ -139,7 +146,7 @@ def test_controller_killed_plant_flies_on_in_failsafe(tmp_path):
     assert lost is not None and declared is not None and lost < declared <= 5.0
     assert any("controller ended (killed by SIGKILL) before the plant finished" in e for e in summary["events"])
     # a run that lost its controller is not a clean run: exit 1, and the summary says why
-    assert p.returncode == 1 and summary["failed"]
+    assert returncode == 1 and summary["failed"]
     assert any("controller ended (killed by SIGKILL)" in f for f in summary["failures"])
     assert any("controller lost" in f for f in summary["failures"])
     assert processes_left(tmp_path) == []
@@ -298,15 +305,7 @@ def test_realtime_latency_and_scheduling_figures(tmp_path):
 
 @pytest.mark.realtime
 def test_controller_loss_is_declared_one_peer_timeout_after_its_last_heartbeat(tmp_path):
-    p = _start_run(tmp_path, "wake", "--mode", "realtime", "--duration", "5.0", "--no-record")
-    try:
-        pids = _wait_running(tmp_path)
-        os.kill(pids["controller"]["pid"], signal.SIGKILL)
-        out, err = p.communicate(timeout=RUN_TIMEOUT_S)
-    finally:
-        if p.poll() is None:
-            p.kill()
-    summary = json.loads(out)
+    _, summary = _run_and_kill_controller(tmp_path)
     assert 2.5 < summary["controller_lost_declared_at_s"] < 5.0  # 3 s after its last 1 Hz heartbeat
     assert summary["controller_lost_at_s"] < 1.5  # killed as soon as both ran: its last command came early
 
@@ -319,8 +318,9 @@ def test_a_child_that_fails_in_set_up_is_reported_with_its_log(tmp_path):
                               "--set", "design.gains_file=gains/does-not-exist.toml", "--json")
     assert rc == 1
     assert run["failed"]
-    assert "plant ended with exit code 2" in run["error"]
-    assert "does-not-exist.toml" in run["error"] and "not found" in run["error"]  # the log's own words
+    # whichever of the two fails first is named, with its exit and its log's own words
+    assert re.search(r"(plant ended with |controller ended \()exit code 2", run["error"]), run["error"]
+    assert "does-not-exist.toml" in run["error"] and "not found" in run["error"]
     assert processes_left(tmp_path) == []
 
 

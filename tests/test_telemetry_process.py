@@ -78,7 +78,7 @@ def test_recorder_process_records_a_run_and_stops_on_sigterm(tmp_path):
             pubs = _publish(s, keys, traffic)
             # SIGTERM once the recorder's running statistics show every payload arrived
             total = sum(traffic.counts.values())
-            deadline = time.monotonic() + 30.0
+            deadline = time.monotonic() + 120.0
             while _recorded_frames(tmp_path) < total:
                 assert time.monotonic() < deadline, f"the recorder saw {_recorded_frames(tmp_path)} of {total} payloads"
                 assert proc.poll() is None, proc.communicate()[1]
