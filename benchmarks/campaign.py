@@ -1,4 +1,4 @@
-"""Campaign throughput on Dask: a 40-run campaign (turbulence, 2 s, seeds 1-20, both arms) with 1
+"""Campaign throughput on Dask: a 40-run campaign (turbulence, 7 s, seeds 1-20, both arms) with 1
 and 2 local workers, against the work its runs report themselves. Baseline in the same process:
 the same campaign run in this process, one run after another (``--workers 0``).
 
@@ -72,7 +72,7 @@ def figures(summary: dict, out: _Path, workers: int) -> dict:
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--scenario", default="turbulence")
-    ap.add_argument("--duration", type=float, default=2.0)
+    ap.add_argument("--duration", type=float, default=7.0, help="simulated time per run, s (default 7: the shipped campaigns)")
     ap.add_argument("--seeds", type=int, default=20, help="seeds 1..N, both arms: 2N runs")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
