@@ -326,7 +326,8 @@ class Launcher:
                            "controller_entries": ctrl.get("failsafe_events", 0),
                            "controller_modes": ctrl.get("controller_modes")}
         out["rejected_commands"] = plant.get("rejected_commands", 0)
-        out["rejected_sensor_frames"] = ctrl.get("rejected_frames") if ctrl else None
+        out["rejected_sensor_frames"] = (ctrl.get("rejected_frames", 0) + ctrl.get("implausible_timestamp", 0)
+                                         if ctrl else None)
         out["malformed_frames"] = {"commands": plant.get("malformed_commands", 0),
                                    "sensors": ctrl.get("rejected_frames", 0)}
         out["timing"] = {

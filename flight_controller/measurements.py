@@ -24,17 +24,29 @@ def euler_pitch_yaw(q) -> tuple[float, float]:
     return pitch, yaw
 
 
+#: a sample stamped more than this after the controller's last tick is implausible (no sensor
+#: measures the future; a forged far-future stamp would otherwise shadow every genuine sample)
+MAX_AHEAD_NS = 100_000_000
+
+
 class MeasurementLatch:
     """Keeps the newest sample of each group, converted to the group's vector.
 
     ``latest`` maps a group name to ``(sample_ns, vector)``, the vector a tuple of floats (the
-    laws take any sequence and convert it once, in their sensor-driver step).
+    laws take any sequence and convert it once, in their sensor-driver step). ``now_ns`` is the
+    controller's time (its last tick, ns): a sample stamped after ``now_ns + MAX_AHEAD_NS`` is
+    dropped and counted in ``rejected_future``.
     """
 
     def __init__(self):
         self.latest: dict[str, tuple[int, tuple[float, ...]]] = {}
+        self.now_ns = 0
+        self.rejected_future = 0
 
     def add(self, sample) -> None:
+        if sample.t_ns > self.now_ns + MAX_AHEAD_NS:
+            self.rejected_future += 1
+            return
         kind = type(sample)
         if kind is ImuSample:
             self._put("imu", sample.t_ns, (sample.omega_D[2], sample.omega_D[1]))

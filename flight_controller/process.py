@@ -354,6 +354,8 @@ class ControllerProcess:
             "frames_received": self.frames_received,
             "accepted": {k: s.accepted for k, s in dec.items()},
             "rejected_frames": sum(s.malformed + s.rejected_security for s in dec.values()),
+            # decoded, but stamped implausibly far ahead of the controller's clock: dropped
+            "implausible_timestamp": self.side.latch.rejected_future,
             "lost_frames": {k: s.lost for k, s in dec.items()},
             "sensor_latency_ms": percentiles_ms(self.sensor_latency_ns),
             "sensor_to_command_ms": percentiles_ms(self.sensor_to_command_ns),

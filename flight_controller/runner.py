@@ -88,6 +88,7 @@ class ControllerSide:
 
     def tick(self, now_ns: int) -> FinCommand:
         """The command for controller time ``now_ns`` (ns), from the newest samples offered."""
+        self.latch.now_ns = now_ns  # samples stamped far beyond it are implausible (MeasurementLatch)
         if self.law is None:
             self._count("PASSIVE")
             return self._command(now_ns, *self._trim_wire_rad, FinMode.PASSIVE)

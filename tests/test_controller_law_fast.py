@@ -277,3 +277,22 @@ def test_warming_the_law_changes_nothing():
         assert np.array_equal(a.u_bam, b.u_bam) and _same_bits(a.x_hat, b.x_hat)
         assert (a.mode, a.used, a.stale, a.rejected) == (b.mode, b.used, b.stale, b.rejected)
     assert a.mode is Mode.NORMAL  # the sequence ends flying on fresh data
+
+
+def test_a_sample_stamped_far_ahead_is_dropped_and_counted_not_adopted():
+    """One DGPS fix stamped an hour ahead must not shadow the genuine fixes that follow it (the
+    latch keeps the newest by stamp): it is rejected against the controller's clock and counted."""
+    from flight_controller.measurements import MAX_AHEAD_NS, MeasurementLatch
+    from link.samples import DgpsSample
+
+    latch = MeasurementLatch()
+    latch.now_ns = 1_000_000_000
+    forged = DgpsSample(latch.now_ns + 3600 * 10**9, (-19.0, 0.5, 5.0), 0.02)
+    latch.add(forged)
+    assert latch.rejected_future == 1 and "dgps" not in latch.latest
+    genuine = DgpsSample(latch.now_ns - 10_000_000, (-19.0, 0.01, 5.0), 0.02)
+    latch.add(genuine)
+    assert latch.latest["dgps"] == (genuine.t_ns, (0.01, 5.0))
+    edge = DgpsSample(latch.now_ns + MAX_AHEAD_NS, (-19.0, 0.02, 5.0), 0.02)  # at the bound: plausible
+    latch.add(edge)
+    assert latch.latest["dgps"][0] == edge.t_ns and latch.rejected_future == 1
