@@ -248,23 +248,38 @@ def sincos_bam(a):
 
 
 @numba.njit(cache=True)
-def allocate_bam(d0, d1, k):
-    """Ring angles (binary angles) for the linear command (d0, d1) in 2^-32 turn; ``k`` the
-    :attr:`FixedAllocation.constants` (the command is first limited to +-``k[16]``)."""
+def _request_bam(d0, d1, k):
+    """The force request T = F_0 + J d of the command (d0, d1), limited to +-``k[16]`` first:
+    (T_y, T_z, |T|^2), force format."""
     dmax = k[_DU_MAX]
     d0 = _limit(d0, -dmax, dmax)
     d1 = _limit(d1, -dmax, dmax)
     ty = k[_F0Y] + _round_shift(k[_J] * d0 + k[_J + 1] * d1, _J_SHIFT)
     tz = k[_F0Z] + _round_shift(k[_J + 2] * d0 + k[_J + 3] * d1, _J_SHIFT)
-    r2 = _round_shift(ty * ty + tz * tz, FORCE_FRAC)
+    return ty, tz, _round_shift(ty * ty + tz * tz, FORCE_FRAC)
+
+
+@numba.njit(cache=True)
+def _triangle_bam(r2, k, sign):
+    """The two-ring triangle of a force of squared size ``r2``: the rings' difference delta (law
+    of cosines, its sign ``sign``) and the forward ring's angle psi from the resultant (binary)."""
     c = _round_shift((r2 - k[_ONE_RHO2]) * k[_INV2RHO], FORCE_FRAC)
     c = _limit(c, k[_C_LO], k[_C_HI])
     s = isqrt((np.int64(1) << (2 * FORCE_FRAC)) - c * c)
-    if k[_SIGN] < 0:
+    if sign < 0:
         s = -s
     delta = atan2_bam(s, c)
     psi = atan2_bam(-_round_shift(k[_RHO] * s, FORCE_FRAC),
                     (np.int64(1) << FORCE_FRAC) + _round_shift(k[_RHO] * c, FORCE_FRAC))
+    return delta, psi
+
+
+@numba.njit(cache=True)
+def allocate_bam(d0, d1, k):
+    """Ring angles (binary angles) for the linear command (d0, d1) in 2^-32 turn; ``k`` the
+    :attr:`FixedAllocation.constants` (the command is first limited to +-``k[16]``)."""
+    ty, tz, r2 = _request_bam(d0, d1, k)
+    delta, psi = _triangle_bam(r2, k, k[_SIGN])
     phi = atan2_bam(ty, -tz)
     d_f = (psi - phi) & _MASK
     return d_f, (d_f + delta) & _MASK
@@ -491,12 +506,7 @@ def _travel(d0, d1):
 def allocate_polar_bam(d0, d1, u0, u1, k):
     """Ring angles (binary) for the force request F_0 + (d0, d1) (du format), from the applied
     angles (u0, u1); ``k`` the polar :attr:`FixedAllocation.constants` (limit in ``k[16]``)."""
-    dmax = k[_DU_MAX]
-    d0 = _limit(d0, -dmax, dmax)
-    d1 = _limit(d1, -dmax, dmax)
-    ty = k[_F0Y] + _round_shift(k[_J] * d0 + k[_J + 1] * d1, _J_SHIFT)
-    tz = k[_F0Z] + _round_shift(k[_J + 2] * d0 + k[_J + 3] * d1, _J_SHIFT)
-    r2 = _round_shift(ty * ty + tz * tz, FORCE_FRAC)
+    ty, tz, r2 = _request_bam(d0, d1, k)
     if r2 < k[_HYST2]:
         # hold the forward ring, turn the aft one to the nearest force it can add
         cf, sf = sincos_bam(u0)
@@ -504,12 +514,7 @@ def allocate_polar_bam(d0, d1, u0, u1, k):
         ey = ty + _round_shift(sf, to_force)
         ez = tz + _round_shift(cf, to_force)
         return u0 & _MASK, atan2_bam(-ey, -ez)
-    c = _round_shift((r2 - k[_ONE_RHO2]) * k[_INV2RHO], FORCE_FRAC)
-    c = _limit(c, k[_C_LO], k[_C_HI])
-    s = isqrt((np.int64(1) << (2 * FORCE_FRAC)) - c * c)
-    delta = atan2_bam(s, c)
-    psi = atan2_bam(-_round_shift(k[_RHO] * s, FORCE_FRAC),
-                    (np.int64(1) << FORCE_FRAC) + _round_shift(k[_RHO] * c, FORCE_FRAC))
+    delta, psi = _triangle_bam(r2, k, 1)
     phi = atan2_bam(ty, -tz)
     # branch +: (psi - phi, + delta); branch -: (-psi - phi, - delta), the exact mirror
     fp_ = (psi - phi) & _MASK
