@@ -253,6 +253,14 @@ class Design:
     allocation_hysteresis_hole: float = param(1.25, min=1.0, max=3.0,
                                               doc="force design: the hold rule's reach in units of the pairs' "
                                                   "difference 1 - rho (the hole no configuration reaches)")
+    allocation_method: str = param("exact", choices=("exact", "line"),
+                                   doc="force design: 'exact' slews the rings to the law of cosines' target (with "
+                                       "the hold rule near zero force); 'line' tracks the request along the rings' "
+                                       "line at once and turns the line only for the force across it "
+                                       "(flight_controller.allocation, line tracking)")
+    allocation_line_band_n: float = param(17.0, unit="N", min=0.1, max=1000.0,
+                                          doc="force design, line tracking: the force across the rings' line the "
+                                              "common angle leaves alone (it turns at the slew limit from twice it)")
 
 
 @dataclass(frozen=True)
@@ -272,7 +280,9 @@ class Link:
                                   doc="wall time the processes wait to find each other at start")
     signing_key_env: str = param("DROGUE_HIL_SIGNING_KEY",
                                  doc="environment variable holding the command-signing key (64 hex digits)")
-    signing_key_file: str = param("", doc="file holding the signing key instead ('' = use the variable)")
+    signing_key_file: str = param("", doc="file holding the signing key instead ('' = use the variable): owner-only "
+                                          "(chmod 600), a relative path is relative to the folder of the config "
+                                          "file that sets it (a --set value: to the current directory)")
     key_root: str = param("drogue", doc="first chunk of every Zenoh key (keys are <key_root>/<run id>/...)")
     realtime_spin_us: float = param(150.0, unit="us", min=0.0, max=5000.0,
                                     doc="realtime pacing: sleep until this long before the deadline, then spin")
@@ -282,6 +292,53 @@ class Link:
                                            "typical, over 1 ms at the 10 ms instants when the plant has more to send)")
     realtime_priority: int = param(50, min=0, max=99,
                                    doc="SCHED_FIFO priority of the realtime loops (the controller one below); 0 = do not ask")
+
+
+def _start(what: str):
+    return param(0.0, unit="s", min=0.0, max=86_400.0, doc=f"{what}: sim time of its start")
+
+
+def _duration(what: str):
+    return param(0.0, unit="s", min=0.0, max=86_400.0, doc=f"{what}: how long it lasts (0 = off)")
+
+
+@dataclass(frozen=True)
+class Faults:
+    """Fault injection, ArduPilot-SITL style (plant.faults): each fault acts from its ``*_start_s`` for
+    its ``*_duration_s`` (0 = off), in sim time, the same in ``simulate``, lockstep and realtime."""
+
+    imu_bias_start_s: float = _start("IMU bias step")
+    imu_bias_duration_s: float = _duration("IMU bias step")
+    imu_bias_gyro_radps: tuple[float, float, float] = param([0.0, 0.0, 0.0], unit="rad/s", min=-30.0, max=30.0,
+                                                            doc="IMU bias step: gyro bias added, body axes")
+    imu_bias_accel_mps2: tuple[float, float, float] = param([0.0, 0.0, 0.0], unit="m/s^2", min=-200.0, max=200.0,
+                                                            doc="IMU bias step: accelerometer bias added, body axes")
+    gyro_noise_start_s: float = _start("gyro noise burst")
+    gyro_noise_duration_s: float = _duration("gyro noise burst")
+    gyro_noise_radps: float = param(0.0, unit="rad/s", min=0.0, max=30.0,
+                                    doc="gyro noise burst: extra white noise, rms per axis and sample")
+    dgps_dropout_start_s: float = _start("DGPS dropout (no DGPS samples)")
+    dgps_dropout_duration_s: float = _duration("DGPS dropout (no DGPS samples)")
+    dgps_jump_start_s: float = _start("DGPS jump")
+    dgps_jump_duration_s: float = _duration("DGPS jump")
+    dgps_jump_m: tuple[float, float] = param([0.0, 0.0], unit="m", min=-1000.0, max=1000.0,
+                                             doc="DGPS jump: offset (y, z) added to the measured position, tanker axes")
+    fin_stuck_start_s: float = _start("fin ring stuck (holds its angle)")
+    fin_stuck_duration_s: float = _duration("fin ring stuck (holds its angle)")
+    fin_stuck_ring: str = param("forward", choices=("forward", "aft"), doc="fin ring stuck: which ring")
+    fin_slow_start_s: float = _start("fin ring slowed")
+    fin_slow_duration_s: float = _duration("fin ring slowed")
+    fin_slow_ring: str = param("forward", choices=("forward", "aft"), doc="fin ring slowed: which ring")
+    fin_slow_factor: float = param(0.5, min=0.0, max=1.0, min_exclusive=True,
+                                   doc="fin ring slowed: its slew limit times this, in (0, 1]")
+    servo_lag_start_s: float = _start("extra servo lag")
+    servo_lag_duration_s: float = _duration("extra servo lag")
+    servo_lag_s: float = param(0.0, unit="s", min=0.0, max=10.0,
+                               doc="extra servo lag: added to both servos' first-order time constant")
+    controller_pause_start_s: float = _start("controller pause")
+    controller_pause_duration_s: float = _duration(
+        "controller pause (drogue-hil run in realtime: SIGSTOP of the controller process; simulate and "
+        "lockstep: the plant receives no command)")
 
 
 @dataclass(frozen=True)
@@ -302,6 +359,7 @@ class Config:
     design: Design = section(Design)
     sensors: SensorParams = section(SensorParams)
     link: Link = section(Link)
+    faults: Faults = section(Faults)
     source: str = param("<defaults>", doc="file the configuration was read from")
     profile: str = param("", doc="profile overlay applied (configs/profiles/<name>.toml); '' = none")
     overrides: tuple[str, ...] = param([], doc="--set KEY=VALUE overrides applied, in order")
@@ -311,7 +369,7 @@ def _load_raw(path: Path, seen: tuple[Path, ...] = ()) -> dict:
     path = path.resolve()
     if path in seen:
         raise ConfigError(path, "base", "circular base reference")
-    raw = read_toml(path)
+    raw = _anchor_paths(read_toml(path), path.parent)
     base = raw.pop("base", None)
     if base is None:
         return raw
@@ -321,6 +379,21 @@ def _load_raw(path: Path, seen: tuple[Path, ...] = ()) -> dict:
     if not base_path.exists():
         raise ConfigError(path, "base", f"base file {str(base_path)!r} not found")
     return deep_merge(_load_raw(base_path, seen + (path,)), raw)
+
+
+#: (section, key) of the path parameters whose relative values mean "relative to the file that sets
+#: them"; made absolute as each file is read, so a base, scenario or profile each anchors its own.
+_FILE_RELATIVE_PATHS = (("link", "signing_key_file"),)
+
+
+def _anchor_paths(raw: dict, folder: Path) -> dict:
+    """``raw`` (one file's table) with its relative :data:`_FILE_RELATIVE_PATHS` joined to ``folder``."""
+    for sec, key in _FILE_RELATIVE_PATHS:
+        table = raw.get(sec)
+        value = table.get(key) if isinstance(table, dict) else None
+        if isinstance(value, str) and value and not Path(value).expanduser().is_absolute():
+            raw[sec] = dict(table, **{key: str(folder / value)})
+    return raw
 
 
 PROFILE_DIR = CONFIG_DIR / "profiles"

@@ -27,7 +27,6 @@ ring angles), Bryson weights, and optional gust states in the observer (the gust
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -39,13 +38,12 @@ from flight_controller.gains import Gains, GroupSpec, dumps
 from plant.drogue import dcm_from_quat, quat_to_euler
 from plant.dynamics import rhs
 from plant.equilibrium import Equilibrium, solve_equilibrium
-from plant.fins.model import FinModelParams, vertical_trim
-from plant.fins.table import FinTable, fin_coefficients
+from plant.fins.table import fin_coefficients
 from plant.model import make_work
 
-from .assembly import flight_condition, model_from_config
+from .assembly import fin_function, trim
 from .config import Config, config_relative
-from .simulation import build_environment
+from .flight import flight_condition
 
 STATE_NAMES = ("y", "z", "v", "w", "alpha", "beta", "omega_z", "omega_y")
 STATE_UNITS = ("m", "m", "m/s", "m/s", "rad", "rad", "rad/s", "rad/s")
@@ -60,38 +58,6 @@ GROUPS = (
 )
 # the observer's measurement noise, rms, in GROUPS order (m, m, rad, rad, rad/s, rad/s)
 MEASUREMENT_SIGMA = np.array([0.02, 0.02, math.radians(0.1), math.radians(0.1), 1e-3, 1e-3])
-
-
-def fin_function(tab):
-    """(alpha, beta, delta_f, delta_a) -> (6,) fin increments from the table."""
-    out = np.zeros(6)
-
-    def f(alpha, beta, delta_f, delta_a):
-        fin_coefficients(tab, alpha, beta, delta_f, delta_a, out)
-        return out.copy()
-
-    return f
-
-
-def load_fin_table(cfg: Config):
-    """The configuration's fin table, checked against its fin model, ``fins.force_scale`` applied."""
-    from .fins_config import load_config_fin_table
-
-    return load_config_fin_table(cfg)
-
-
-def trim_angles(cfg: Config) -> tuple[float, float]:
-    """Trim ring angles (delta_f, delta_a), rad: vertical resultant at alpha = beta = 0.
-
-    The force-unit design (``design.input = "force"``) trims at the rings' opposition
-    (Delta = 180 deg): the net fin force is then the smallest the pairs can make (their
-    difference, a few N), so the reachable force disc is centred on the operating point.
-    """
-    relative = (math.radians(cfg.design.force_trim_relative_deg) if cfg.design.input == "force"
-                else math.radians(cfg.fins.trim_relative_deg))
-    from .fins_config import fin_model_params  # the model behind cfg.fins.table (defaults: FinModelParams())
-
-    return vertical_trim(fin_model_params(cfg), relative)
 
 
 def pair_force_ratio(tab) -> float:
@@ -119,23 +85,6 @@ def pair_force_coefficients(tab) -> tuple[float, float]:
     if mags[0] <= 0.0:
         raise RuntimeError("the fin table's forward pair makes no force at alpha = beta = 0: no allocation possible")
     return mags[0], mags[1]
-
-
-def trim(cfg: Config, env=None):
-    """Operating point: model, environment (wake only), fin table, trim angles and equilibrium."""
-    fc = flight_condition(cfg)
-    model = model_from_config(cfg, fc)
-    if env is None:
-        wake_only = dataclasses.replace(cfg, bow_wave=dataclasses.replace(cfg.bow_wave, enabled=False),
-                                        turbulence=dataclasses.replace(cfg.turbulence, enabled=False))
-        env = build_environment(wake_only, fc, model.n + 1, np.zeros(3), 0, 0.0)
-    tab = load_fin_table(cfg)
-    fins = fin_function(tab)
-    u0 = np.array(trim_angles(cfg))
-    eq = solve_equilibrium(model, env, fin_coef_fn=lambda a, b: fins(a, b, u0[0], u0[1]))
-    if not eq.converged:
-        raise RuntimeError(f"{cfg.source}: trim equilibrium did not converge (residual {eq.residual_mps2:.3g})")
-    return model, env, tab, u0, eq
 
 
 def _small_rotation_quat(q0: np.ndarray, dpitch: float, dyaw: float) -> np.ndarray:
@@ -575,7 +524,9 @@ def design_force(cfg: Config, progress=None) -> DesignResult:
         dt_s=dt, state_names=names, state_units=("-",) * (order + n_d), input_names=("f_y", "f_z"),
         x_trim=np.zeros(order + n_d), x_dev_max=x_dev_max, u_trim_rad=u0, A=A, B=B, K=Kf, groups=tuple(groups),
         failsafe_group="dgps", lqr_Q=Qa, lqr_R=R, created_by="drogue-hil design 2 (force input)",
-        allocation=PolarAllocation(fi.force_ratio, tuple(float(v) for v in u0), min(hyst, 1.0)),
+        allocation=PolarAllocation(fi.force_ratio, tuple(float(v) for v in u0),
+                                   min(hyst if d.allocation_method == "exact" else d.allocation_line_band_n / fi.unit_n,
+                                       1.0), d.allocation_method),
     )
     full = control.sample_system(with_servo_lag(lin, sel, cfg.fins.servo_tau_s), dt, method="zoh")
     ctrl = observer_controller(A, B, Cm, Kf, Lall, dt)

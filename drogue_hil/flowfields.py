@@ -11,7 +11,7 @@ import numpy as np
 from plant.flowfield.field import FlowField
 from plant.flowfield.generate import cached_field
 
-from .assembly import FlightCondition
+from .flight import FlightCondition
 from .config import Config, FlowFieldSource
 from .schema import ConfigError
 

@@ -3,7 +3,9 @@
 Wiring of a run, in one place:
 
 * a fresh run id, key prefix ``<link.key_root>/<run id>`` and output folder ``runs/<run id>/``;
-* a fresh command-signing key, handed to the children in the environment (never on a command line);
+* a command-signing key handed to the children in the environment (never on a command line): a
+  fresh one per run, or the key of ``link.signing_key_file``, loaded and checked here before any
+  child starts (so the recorder, which reads the variable, checks the commands with the same key);
 * the plant listens on ``--zenoh-listen`` (default: a free loopback port), the controller and the
   recorder connect to it;
 * the plant waits for the controller and the recorder before its first step; the children are
@@ -38,6 +40,7 @@ from link.signing import generate_key
 from link.transport import free_tcp_endpoint
 
 from .config import Config
+from .linkconfig import signing_key
 
 _PR_SET_PDEATHSIG = 1
 #: how long a supervised child waits for its peers after its own set-up, s (the launcher stops
@@ -111,6 +114,35 @@ class RunOptions:
     plant_args: list[str] = field(default_factory=list)  # for the plant only (--gcs, --geodetic-origin)
 
 
+class _ControllerPause:
+    """The ``faults.controller_pause_*`` fault of a realtime run: SIGSTOP the controller process
+    ``start_s`` after the plant started its loop, SIGCONT it ``duration_s`` later (wall time, so
+    within the launcher's 50 ms poll of the plant's log of the sim-time instant)."""
+
+    def __init__(self, proc: subprocess.Popen, start_s: float, duration_s: float, say):
+        self.proc, self.say, self.stopped = proc, say, False
+        self._lock = threading.Lock()
+        self._timers = [threading.Timer(start_s, self._signal, (signal.SIGSTOP,)),
+                        threading.Timer(start_s + duration_s, self._signal, (signal.SIGCONT,))]
+        for t in self._timers:
+            t.daemon = True
+            t.start()
+
+    def _signal(self, sig: signal.Signals) -> None:
+        with self._lock:
+            if self.proc.poll() is not None or (sig == signal.SIGCONT) != self.stopped:
+                return
+            self.proc.send_signal(sig)
+            self.stopped = sig == signal.SIGSTOP
+        self.say(f"fault: controller (pid {self.proc.pid}) {'paused (SIGSTOP)' if self.stopped else 'resumed (SIGCONT)'}")
+
+    def cancel(self) -> None:
+        """Stop the timers and resume a paused controller (a stopped process would not see SIGTERM)."""
+        for t in self._timers:
+            t.cancel()
+        self._signal(signal.SIGCONT)
+
+
 def _cli() -> list[str]:
     # -P: not the current directory's copy of the package, the one this launcher runs
     return [sys.executable, "-P", "-m", "drogue_hil.cli"]
@@ -118,6 +150,8 @@ def _cli() -> list[str]:
 
 class Launcher:
     def __init__(self, cfg: Config, opt: RunOptions):
+        # a bad key file fails the run here, before an output folder or a child exists
+        self.signing_key = signing_key(cfg) if cfg.link.signing_key_file else generate_key()
         self.cfg = cfg
         self.opt = opt
         self.run_id = new_run_id()
@@ -200,7 +234,7 @@ class Launcher:
         cfg = self.cfg
         self._plan()
         env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1")
-        env[cfg.link.signing_key_env] = generate_key().hex()
+        env[cfg.link.signing_key_env] = self.signing_key.hex()
         t0 = time.monotonic()
         duration = self.opt.duration_s or cfg.scenario.duration_s
         # from the moment the plant runs: the run itself, generously (a lockstep step may be slow on
@@ -210,6 +244,7 @@ class Launcher:
                   f"files in {self.out}/")
         failure = None
         interrupted = None
+        pause = None
         # handlers can only be installed from the main thread (a campaign worker runs us in another)
         in_main = threading.current_thread() is threading.main_thread()
         previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)} if in_main else {}
@@ -234,6 +269,11 @@ class Launcher:
                     if plant.log_has(_PLANT_RUNNING):
                         running_since = time.monotonic()
                         self._say(f"plant and controller met after {running_since - t0:.1f} s of set-up: running")
+                        f = cfg.faults
+                        # lockstep and simulate model the pause in sim time (drogue_hil.plant_side)
+                        if self.opt.mode == "realtime" and f.controller_pause_duration_s > 0:
+                            pause = _ControllerPause(ctrl.proc, f.controller_pause_start_s,
+                                                     f.controller_pause_duration_s, self._say)
                     else:
                         dead = [c for c in self.children.values() if c.name != "plant" and c.returncode is not None]
                         if dead:
@@ -256,6 +296,8 @@ class Launcher:
                         self._say(f"{c.name} ended ({c.describe_exit()}){level}")
                 time.sleep(0.05)
             plant.ended = time.monotonic()
+            if pause is not None:  # a controller still stopped could not end by itself
+                pause.cancel()
             if plant.returncode not in (0, None):
                 failure = failure or (f"plant ended with {plant.describe_exit()}; last lines of {plant.log}:"
                                       f"\n    {plant.log_tail()}")
@@ -273,6 +315,8 @@ class Launcher:
                     time.sleep(0.05)
                 self._stop(rec, 20.0)
         finally:
+            if pause is not None:
+                pause.cancel()
             for c in self.children.values():
                 self._stop(c, 5.0)
             for s, h in previous.items():
@@ -303,7 +347,7 @@ class Launcher:
         for k in ("seed", "peak_deviation_m", "rms_deviation_m", "final_deviation_m", "within_capture_radius",
                   "capture_radius_m", "duration_s", "realtime_factor", "trajectory_digest", "out_of_mesh_lookups",
                   "reference_position_m", "max_link_length_error", "segments", "deadline_misses", "scheduling",
-                  "fin_activity_rad"):
+                  "fin_activity_rad", "faults"):
             out[k] = plant.get(k)
         out["wall_s"] = wall_s
         up_sent = plant["sensor_frames"]["offered"]

@@ -9,7 +9,7 @@ from pathlib import Path
 from link.impairments import NONE, LinkProfile, LinkProfileError
 from link.signing import SigningKey, SigningKeyError
 
-from .config import CONFIG_DIR, Config, config_relative, resolve_named_toml
+from .config import CONFIG_DIR, Config, resolve_named_toml
 from .schema import ConfigError, read_toml
 
 PROFILE_DIR = CONFIG_DIR / "links"
@@ -64,10 +64,26 @@ def run_profiles(cfg: Config, profile: str | None = None, latency_ms=None, jitte
 
 
 def signing_key(cfg: Config) -> SigningKey:
-    """The command-signing key: from ``link.signing_key_file`` if set, else from the variable it names."""
+    """The command-signing key: from ``link.signing_key_file`` if set, else from the variable it names.
+
+    The config loader has made a file's relative ``signing_key_file`` absolute (relative to the
+    file that set it); one still relative here came from ``--set`` and is taken from the current
+    directory.
+
+    Raises
+    ------
+    ConfigError
+        Naming ``cfg.source``, ``link.signing_key_file`` and the key file when the file is missing,
+        empty, not a regular file, readable or writable by group or others, or holds no key.
+    ValueError
+        When the variable is not set or holds no key.
+    """
+    if cfg.link.signing_key_file:
+        try:
+            return SigningKey.from_file(Path(cfg.link.signing_key_file).expanduser())
+        except SigningKeyError as e:
+            raise ConfigError(cfg.source, "link.signing_key_file", str(e)) from None
     try:
-        if cfg.link.signing_key_file:
-            return SigningKey.from_file(config_relative(cfg.link.signing_key_file))
         var = cfg.link.signing_key_env
         if var not in os.environ:
             raise ValueError(f"no command-signing key: set ${var} to 64 hex digits (e.g. "

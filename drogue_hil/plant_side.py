@@ -5,7 +5,9 @@ sensor samples the link delivers by then; ``push_command`` hands it a fin comman
 link. The in-process batch run and the lockstep plant process drive it in sim time, with the
 link impairments of both directions applied here in sim time (seeded, so runs repeat exactly);
 the realtime plant process drives it from the monotonic clock with identity channels here and the
-impairments applied on the wire in wall time instead.
+impairments applied on the wire in wall time instead. Injected faults (``[faults]``,
+:mod:`plant.faults`) act here in sim time in every mode: the plant stops at each fault's start
+and end, sets the servo parameters and logs the event; the sensors apply theirs by sample instant.
 
 Inputs: fin commands (:class:`link.samples.FinCommand`). Outputs: sensor samples, the recorded
 series, telemetry records, events. State: the plant, the servos, the sensors, the two channels.
@@ -24,13 +26,14 @@ from link.impairments import NONE, ImpairedChannel, LinkProfile
 from link.samples import FinCommand, Sample, TruthSample
 from plant.actuators import make_actuators
 from plant.environment import ON_BOW, ON_HELD, hold_steady_fields, receiver_position
+from plant.faults import RINGS, FaultPlan, window
 from plant.fins.servo import ServoParams
 from plant.plant import Plant
 from plant.sensors import SensorParams, SensorSuite, SensorTruth
+from telemetry.metrics import deviation_metrics, trajectory_digest
 
+from .assembly import RunSetup
 from .config import Config
-from .metrics import deviation_metrics, trajectory_digest
-from .simulation import RunSetup
 
 
 @dataclass
@@ -40,6 +43,29 @@ class Event:
     t_ns: int
     level: str
     text: str
+
+
+def fault_plan(cfg: Config) -> FaultPlan | None:
+    """The ``[faults]`` table as a :class:`plant.faults.FaultPlan` on the plant's step grid; None
+    when every fault is off (the run is then the very run of a configuration without the table)."""
+    f, dt = cfg.faults, cfg.integration.dt_ns
+
+    def w(name, key):
+        return window(name, getattr(f, f"{key}_start_s"), getattr(f, f"{key}_duration_s"), dt)
+
+    plan = FaultPlan(
+        imu_bias=w("imu_bias", "imu_bias"),
+        imu_bias_B=np.array([*f.imu_bias_accel_mps2, *f.imu_bias_gyro_radps], dtype=float),
+        gyro_noise=w("gyro_noise", "gyro_noise"), gyro_noise_radps=f.gyro_noise_radps,
+        dgps_dropout=w("dgps_dropout", "dgps_dropout"),
+        dgps_jump=w("dgps_jump", "dgps_jump"), dgps_jump_T_m=np.array([0.0, *f.dgps_jump_m], dtype=float),
+        fin_stuck=w(f"fin_stuck_{f.fin_stuck_ring}", "fin_stuck"), fin_stuck_ring=RINGS.index(f.fin_stuck_ring),
+        fin_slow=w(f"fin_slow_{f.fin_slow_ring}", "fin_slow"), fin_slow_ring=RINGS.index(f.fin_slow_ring),
+        fin_slow_factor=f.fin_slow_factor,
+        servo_lag=w("servo_lag", "servo_lag"), servo_lag_s=f.servo_lag_s,
+        controller_pause=w("controller_pause", "controller_pause"),
+    )
+    return plan if plan.windows else None
 
 
 @dataclass
@@ -87,7 +113,15 @@ class PlantSide:
         self.plant = Plant(s.model, env, s.reference.state(), cfg.integration.dt_ns, actuators=self.act)
         self.sensor_params = SensorParams.ideal(cfg.sensors) if cfg.scenario.ideal_sensors else cfg.sensors
         sensor_seed = int(np.random.SeedSequence(s.seed).spawn(1)[0].generate_state(1)[0])
-        self.sensors = SensorSuite(self.sensor_params, sensor_seed, step_ns=cfg.integration.dt_ns)
+        self.faults = fault_plan(cfg)
+        self.sensors = SensorSuite(self.sensor_params, sensor_seed, step_ns=cfg.integration.dt_ns, faults=self.faults)
+        self._servo_nominal = (sp.tau_s, sp.rate_max_rad_s)
+        # the instants where a fault starts or ends: the plant stops there (servo parameters change
+        # between steps) and logs the event
+        self._fault_edges = [] if self.faults is None else sorted(
+            {t for w in self.faults.windows for t in (w.start_ns, w.end_ns)})
+        self._fault_log: dict[str, dict] = {}
+        self.paused_commands = 0
         self.dt_ns = cfg.integration.dt_ns
         self._g_mps2 = float(s.model.g)  # a Python float: what SensorTruth.borrowed takes directly
         self.record_ns = int(round(1e9 / cfg.scenario.record_rate_hz))
@@ -135,8 +169,15 @@ class PlantSide:
         return self.plant.t_ns
 
     def push_command(self, cmd: FinCommand, t_ns: int | None = None) -> None:
-        """A fin command entering the link at sim time ``t_ns`` (default: the command's own stamp)."""
-        self.down.push(cmd.t_ns if t_ns is None else t_ns, cmd)
+        """A fin command entering the link at sim time ``t_ns`` (default: the command's own stamp).
+
+        In an injected controller pause (:mod:`plant.faults`) the command never enters the link.
+        """
+        t = cmd.t_ns if t_ns is None else t_ns
+        if self.faults is not None and self.faults.silent(t):
+            self.paused_commands += 1
+            return
+        self.down.push(t, cmd)
 
     def apply_command(self, cmd: FinCommand) -> bool:
         """Apply a delivered command now if it is newer than the last applied one; True if applied."""
@@ -172,12 +213,17 @@ class PlantSide:
         # locals: this loop runs every tick of every run
         down, up, sensors, chunk_ns, stop_ns, record_ns, g = (self.down, self.up, self.sensors, self.chunk_ns,
                                                               self.stop_ns, self.record_ns, self._g_mps2)
+        edges = self._fault_edges
         while plant.t_ns < t_end_ns:
             for cmd in down.pop_due(plant.t_ns):
                 self.apply_command(cmd)
+            if edges and plant.t_ns >= edges[0]:
+                self._fault_edge()
             self._watchdog()
             t = plant.t_ns
             nxt = min((t // stop_ns + 1) * stop_ns, t_end_ns)
+            if edges and t < edges[0] < nxt:
+                nxt = edges[0]
             due = down.next_due_ns()
             if due is not None and t < due < nxt:
                 nxt = -(-due // dt) * dt  # deliveries take effect from the first step at or after them
@@ -205,6 +251,22 @@ class PlantSide:
         for cmd in down.pop_due(plant.t_ns):
             self.apply_command(cmd)
         return up.pop_due(plant.t_ns)
+
+    def _fault_edge(self) -> None:
+        """Faults starting or ending now: servo parameters for the steps from now on, events."""
+        now, plan = self.plant.t_ns, self.faults
+        while self._fault_edges and self._fault_edges[0] <= now:
+            self._fault_edges.pop(0)
+        self.act.servo[0:3] = plan.servo_params(now, *self._servo_nominal)
+        log = self._fault_log
+        for w in plan.windows:  # the plant stops at every edge: each is logged at its own instant
+            if w.start_ns <= now and w.name not in log:
+                log[w.name] = {"name": w.name, "start_s": w.start_ns / 1e9, "end_s": None}
+                self.events.append(Event(w.start_ns, "warning", f"fault: {w.name} starts "
+                                         f"({(w.end_ns - w.start_ns) * 1e-9:g} s)"))
+            if w.end_ns <= now and log[w.name]["end_s"] is None:
+                log[w.name]["end_s"] = w.end_ns / 1e9
+                self.events.append(Event(w.end_ns, "info", f"fault: {w.name} ends"))
 
     def _watchdog(self) -> None:
         now = self.plant.t_ns
@@ -291,6 +353,8 @@ class PlantSide:
             "commands": vars(self.commands).copy(),
             "max_link_length_error": self.max_drift,
             "segments": s.model.n,
+            # injected faults (plant.faults) that started: when, and when they ended (None: not before the end)
+            "faults": list(self._fault_log.values()),
             # fin command deviation from trim after settling, and over the run's second half (a
             # loop losing stability shows as growing fin activity before the drogue moves much)
             "fin_activity_rad": {"rms": np.sqrt(np.mean(du[sel] ** 2, axis=0)),

@@ -11,70 +11,16 @@ Set-up of a run, in one place:
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
-from plant.environment import Environment, make_environment
-from plant.equilibrium import Equilibrium, solve_equilibrium
-from plant.turbulence import dryden_params, make_gust_track
+from plant.equilibrium import Equilibrium
 
-from .assembly import FlightCondition, flight_condition, model_from_config
+from .assembly import RunSetup, build_environment, trim
 from .config import Config, config_relative
-from .flowfields import fresh_arrays, load_field
-
-# gust track margin: stations up to this far forward of the drogue (whole hose plus margin)
-_GUST_MARGIN_M = 60.0
-
-
-@dataclass
-class RunSetup:
-    cfg: Config
-    fc: FlightCondition
-    model: object
-    env: Environment
-    reference: Equilibrium
-    seed: int
-    duration_s: float
-    table: object = None
-    u_trim: np.ndarray = None
-
-    @property
-    def p_ref_T(self) -> np.ndarray:
-        return self.reference.P_T[-1].copy()
-
-
-def build_environment(cfg: Config, fc: FlightCondition, n_points: int, p_drogue_ref_T: np.ndarray,
-                      seed: int, duration_s: float, progress=None) -> Environment:
-    """The scenario's environment; the receiver path and gust station follow the reference drogue.
-
-    Turbulence: ``turbulence.filter`` picks the shaping-filter normalisation, ``turbulence.scope``
-    whether the gust acts along the whole hose or on the drogue alone (docs/parameters.md).
-    """
-    w_inf = (-fc.airspeed_mps, 0.0, 0.0)
-    kw = {}
-    if cfg.wake.enabled:
-        f = load_field(cfg, "wake", fc, progress)
-        kw.update(wake=fresh_arrays(f), wake_w_inf_T=f.freestream)
-    if cfg.bow_wave.enabled:
-        b = cfg.bow_wave
-        f = load_field(cfg, "bow_wave", fc, progress)
-        p0 = np.asarray(p_drogue_ref_T) + np.asarray(b.offset_m) + np.array([-b.start_behind_drogue_m, 0.0, 0.0])
-        v = np.array([b.closing_speed_mps, 0.0, 0.0])
-        travel = max(b.start_behind_drogue_m - b.stop_behind_drogue_m, 0.0)
-        t_stop = b.start_s + (travel / b.closing_speed_mps if b.closing_speed_mps > 0 else 0.0)
-        kw.update(bow=fresh_arrays(f), bow_w_inf=f.freestream,
-                  receiver=np.concatenate([p0, v, [b.start_s, t_stop]]))
-    if cfg.turbulence.enabled:
-        t = cfg.turbulence
-        params = dryden_params(cfg.flight.altitude_m, fc.airspeed_mps, t.intensity, scale_lengths=t.scale_lengths,
-                               filter=t.filter)
-        kw["gust"] = make_gust_track(params, duration_s + 1.0, t.dt_s, seed, x_ref_m=float(p_drogue_ref_T[0]),
-                                     max_offset_m=_GUST_MARGIN_M)
-        kw["gust_scope"] = t.scope
-    return make_environment(w_inf, n_points, **kw)
+from .flight import FlightCondition, flight_condition
 
 
 @dataclass(frozen=True)
@@ -83,7 +29,8 @@ class Prepared:
 
     No run writes into it: the plant starts from a copy of the reference state, the law is built
     afresh from ``gains`` (:func:`make_law`) and the environment, whose mesh-walk counters a run
-    writes, is built per run (:func:`build_environment`, :func:`drogue_hil.flowfields.fresh_arrays`).
+    writes, is built per run (:func:`drogue_hil.assembly.build_environment`,
+    :func:`drogue_hil.flowfields.fresh_arrays`).
     """
 
     fc: FlightCondition
@@ -95,26 +42,13 @@ class Prepared:
 
 
 def prepare_run(cfg: Config, *, u_trim_rad=None, gains=None, progress=None) -> Prepared:
-    """Flight condition, model, fin table and reference (wake-only equilibrium, fins at trim)."""
-    from .design import fin_function, load_fin_table, trim_angles
-
+    """Flight condition, model, fin table and reference (:func:`drogue_hil.assembly.trim`: the
+    wake-only equilibrium with the fins at ``u_trim_rad``, else the gains' trim, else the config's)."""
     fc = flight_condition(cfg)
-    model = model_from_config(cfg, fc)
-    n_points = model.n + 1
-    wake_only = dataclasses.replace(cfg, bow_wave=dataclasses.replace(cfg.bow_wave, enabled=False),
-                                    turbulence=dataclasses.replace(cfg.turbulence, enabled=False))
-    env_ref = build_environment(wake_only, fc, n_points, np.zeros(3), cfg.scenario.seed, cfg.scenario.duration_s,
-                                progress)
-    table = load_fin_table(cfg)
     if u_trim_rad is None and gains is not None:
         u_trim_rad = gains.u_trim_rad
-    u0 = np.asarray(trim_angles(cfg) if u_trim_rad is None else u_trim_rad, dtype=float)
-    fins = fin_function(table)
-    reference = solve_equilibrium(model, env_ref, fin_coef_fn=lambda a, b: fins(a, b, u0[0], u0[1]))
-    if not reference.converged:
-        raise RuntimeError(f"{cfg.source}: reference equilibrium did not converge "
-                           f"(residual {reference.residual_mps2:.3g} m/s^2)")
-    return Prepared(fc, model, table, u0, reference, gains)
+    op = trim(cfg, fc=fc, u_trim_rad=u_trim_rad, progress=progress)
+    return Prepared(fc, op.model, op.table, op.u_trim, op.equilibrium, gains)
 
 
 def setup_run(cfg: Config, *, seed: int | None = None, duration_s: float | None = None, progress=None,

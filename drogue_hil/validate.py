@@ -98,8 +98,8 @@ def steady_gust_equilibrium(cfg: Config, gust_T_mps, scope: str):
     from plant.environment import make_environment
     from plant.equilibrium import solve_equilibrium
 
-    from .assembly import flight_condition, model_from_config
-    from .design import fin_function, load_fin_table, trim_angles
+    from .assembly import fin_function, load_fin_table, model_from_config, trim_angles
+    from .flight import flight_condition
 
     fc = flight_condition(cfg)
     model = model_from_config(cfg, fc)
@@ -157,8 +157,9 @@ def frequency_responses(cfg: Config, omega_rad_s) -> dict:
     from plant.equilibrium import solve_equilibrium
     from plant.model import make_work
 
-    from .assembly import flight_condition, model_from_config
-    from .design import fin_function, linearize, load_fin_table, trim_angles
+    from .assembly import fin_function, load_fin_table, model_from_config, trim_angles
+    from .design import linearize
+    from .flight import flight_condition
 
     fc = flight_condition(cfg)
     model = model_from_config(cfg, fc)
@@ -242,8 +243,9 @@ def fin_force_layers(physics: Config, incidence_deg) -> dict:
     layer with the physics profile's values (dynamic pressure of its flight condition)."""
     from plant.fins.model import FORWARD, AFT, FinModelParams
 
-    from .assembly import flight_condition, model_from_config
+    from .assembly import model_from_config
     from .fins_config import fin_model_params
+    from .flight import flight_condition
 
     fc = flight_condition(physics)
     q = 0.5 * model_from_config(physics, fc).rho * fc.airspeed_mps ** 2

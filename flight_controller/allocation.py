@@ -339,14 +339,19 @@ class FixedAllocation:
               a.sign, 0]
         return cls(a, np.array(k, dtype=np.int64))
 
-    def with_limit(self, du_max_turn_raw: int) -> np.ndarray:
-        """The constants with the command limit set (2^-32 turn); checked against int64 overflow.
+    def with_limit(self, du_max_turn_raw: int, max_step_raw: int = 0) -> np.ndarray:
+        """The constants with the command limit set (2^-32 turn), and for the polar allocation the
+        slew step (binary angle per tick, line tracking's); checked against int64 overflow.
 
         Worst products: J times the limited command, and the squared request |T|^2, both with
-        Python integers (exact).
+        Python integers (exact); line tracking's step times its dead band.
         """
         k = self.constants.copy()
         k[_DU_MAX] = int(du_max_turn_raw)
+        if self.polar:
+            if not 0 <= int(max_step_raw) < 1 << 29:
+                raise ValueError(f"allocation: slew step {max_step_raw!r} (binary angle) outside [0, 2^29)")
+            k[_STEP] = int(max_step_raw)
         j_row = max(abs(int(k[_J])) + abs(int(k[_J + 1])), abs(int(k[_J + 2])) + abs(int(k[_J + 3])))
         t_max = max(abs(int(k[_F0Y])), abs(int(k[_F0Z]))) + ((j_row * int(du_max_turn_raw)) >> _J_SHIFT) + 1
         r2_max = (2 * t_max * t_max) >> FORCE_FRAC
@@ -377,12 +382,22 @@ class FixedAllocation:
 # both move along the straight line to their targets, the faster one at the slew limit.
 
 _HYST2 = N_CONSTANTS  #: slot of the hysteresis threshold, squared size in Q28
-N_POLAR_CONSTANTS = N_CONSTANTS + 1
+# line tracking's slots: the method (0 exact, 1 line), the slew step (binary angle per tick, set by
+# the law), 1 - rho, |1 - rho|, (1 - rho)^2, 1 / (4 rho), 1 + rho, 1 / (1 + rho), the dead band,
+# the largest sine of the half-difference and its square (all Q28)
+(_METHOD, _STEP, _OMR, _OMR_ABS, _OMR2, _INV4RHO, _OPR, _INV_OPR, _DEAD, _SIN_MAX, _SIN2_MAX) = range(
+    N_CONSTANTS + 1, N_CONSTANTS + 12)
+N_POLAR_CONSTANTS = N_CONSTANTS + 12
 POLAR_DU_MAX = 2.0  #: per-axis limit of a force request (normalized), beyond the disc's 1 + rho
+POLAR_METHODS = ("exact", "line")
+#: line tracking keeps the rings' half-difference inside +-(90 deg - 1.15 deg): the rings never quite
+#: align, where the line's representation (c, e) would jump by half a turn
+LINE_SIN_MAX = math.cos(0.02)
 
 
 def _wrap_2pi(a: float) -> float:
-    return a % (2.0 * math.pi)
+    r = a % (2.0 * math.pi)
+    return 0.0 if r >= 2.0 * math.pi else r  # a tiny negative angle rounds up to 2 pi
 
 
 @dataclass(frozen=True)
@@ -396,12 +411,20 @@ class PolarAllocation:
         at zero request; equal pairs are fine too, the inner hole is then a point).
     u_trim_rad : (2,) trim ring angles (forward, aft), rad; their difference should be near pi.
     hysteresis : float
-        Request size (normalized force) below which the applied force's direction is kept, >= 0.
+        ``method = "exact"``: request size (normalized force) below which the applied force's
+        direction is kept. ``method = "line"``: the dead band of the force across the rings' line
+        (normalized) below which their common angle holds. In [0, 1].
+    method : {"exact", "line"}
+        ``"exact"``: the law of cosines' target, then the coordinated slew (:func:`coordinated_step`).
+        ``"line"``: line tracking (:meth:`allocate` with the slew step): the rings' half-difference
+        sets the force along their line at once, their common angle turns towards the exact
+        solution only while the force across the line misses by more than ``hysteresis``.
     """
 
     force_ratio: float
     u_trim_rad: tuple[float, float]
     hysteresis: float
+    method: str = "exact"
 
     def __post_init__(self):
         rho, h = self.force_ratio, self.hysteresis
@@ -409,6 +432,11 @@ class PolarAllocation:
             raise ValueError(f"allocation.force_ratio = {rho!r}: must be in [0.1, 1.5]")
         if not (math.isfinite(h) and 0.0 <= h <= 1.0):
             raise ValueError(f"allocation.hysteresis = {h!r}: must be in [0, 1] (normalized force)")
+        if self.method not in POLAR_METHODS:
+            raise ValueError(f"allocation.method = {self.method!r}: must be one of {list(POLAR_METHODS)}")
+        if self.method == "line" and not (h > 0.0 and abs(1.0 - rho) > 1e-3):
+            raise ValueError(f"allocation: line tracking needs hysteresis > 0 and unequal pairs (rho = {rho!r}, "
+                             f"hysteresis = {h!r})")
         u = tuple(float(x) for x in self.u_trim_rad)
         object.__setattr__(self, "u_trim_rad", u)
         f0 = _v(u[0]) + rho * _v(u[1])
@@ -426,10 +454,14 @@ class PolarAllocation:
         """F(u), (2,): the resultant of both pairs in the drogue's (Y, Z) plane, normalized."""
         return _v(float(u_rad[0])) + self.force_ratio * _v(float(u_rad[1]))
 
-    def allocate(self, du, u_now_rad) -> np.ndarray:
-        """Ring angles in [0, 2 pi) (2,) for the force request F_0 + du (normalized), from the applied ``u_now_rad``."""
+    def allocate(self, du, u_now_rad, max_step_rad: float = math.inf) -> np.ndarray:
+        """Ring angles in [0, 2 pi) (2,) for the force request F_0 + du (normalized), from the applied
+        ``u_now_rad``. ``"exact"``: the target (the law slews to it). ``"line"``: the next angles,
+        each within ``max_step_rad`` (rad per tick) of ``u_now_rad``."""
         rho = self.force_ratio
         t = self._f0 + np.clip(np.asarray(du, dtype=float), -POLAR_DU_MAX, POLAR_DU_MAX)
+        if self.method == "line":
+            return self._track_line(t, u_now_rad, max_step_rad)
         r2 = float(t @ t)
         if r2 < self.hysteresis ** 2:
             # hold the forward ring, turn the aft one to the nearest force it can add
@@ -452,6 +484,36 @@ class PolarAllocation:
     def equivalent(self, u_rad) -> np.ndarray:
         """du_eq = F(u) - F_0, (2,) normalized: the force the applied angles make, less the trim's."""
         return self.force(u_rad) - self._f0
+
+    def _track_line(self, t, u_now_rad, step: float) -> np.ndarray:
+        """Line tracking, float reference of :func:`_allocate_line_bam` (see the section comment)."""
+        rho, h = self.force_ratio, self.hysteresis
+        omr, opr = 1.0 - rho, 1.0 + rho
+        e = _wrap_pi(float(u_now_rad[1]) - float(u_now_rad[0]) - math.pi) / 2.0
+        c = float(u_now_rad[0]) + e
+        r2 = float(t @ t)
+        across = abs(float(t @ _v(c)) - omr * math.cos(e))  # miss across the line, kept as it is
+        dc = 0.0
+        if math.sqrt(r2) > abs(omr) and across > h:
+            s2 = min(max((r2 - omr * omr) / (4.0 * rho), 0.0), LINE_SIN_MAX ** 2)
+            sn = math.sqrt(s2)
+            cn = math.sqrt(1.0 - s2)
+            e_star = math.atan2(sn, cn)
+            gamma = math.atan2(-t[0], -t[1])
+            beta = math.atan2(-opr * sn, omr * cn)
+            best = None
+            for c_star, e_s in ((gamma - beta, e_star), (gamma + beta, -e_star)):
+                travel = abs(_wrap_pi(c_star - c)) + abs(e_s - e)
+                if best is None or travel < best[0]:
+                    best = (travel, c_star)
+            dc_max = step * min(h, across - h) / h
+            dc = min(max(_wrap_pi(best[1] - c), -dc_max), dc_max)
+        c += dc
+        sn_t = min(max(-float(t @ _dv(c)) / opr, -LINE_SIN_MAX), LINE_SIN_MAX)
+        e_t = math.atan2(sn_t, math.sqrt(1.0 - sn_t * sn_t))
+        room = step - abs(dc)
+        e += min(max(e_t - e, -room), room)
+        return np.array([_wrap_2pi(c - e), _wrap_2pi(c + e + math.pi)])
 
 
 def coordinated_step(u_rad, target_rad, max_step_rad) -> np.ndarray:
@@ -506,6 +568,8 @@ def _travel(d0, d1):
 def allocate_polar_bam(d0, d1, u0, u1, k):
     """Ring angles (binary) for the force request F_0 + (d0, d1) (du format), from the applied
     angles (u0, u1); ``k`` the polar :attr:`FixedAllocation.constants` (limit in ``k[16]``)."""
+    if k[_METHOD] == 1:
+        return _allocate_line_bam(d0, d1, u0, u1, k)
     ty, tz, r2 = _request_bam(d0, d1, k)
     if r2 < k[_HYST2]:
         # hold the forward ring, turn the aft one to the nearest force it can add
@@ -537,4 +601,78 @@ def polar_constants(a: PolarAllocation) -> np.ndarray:
     k += [_q(v, _JI_FRAC) for v in (np.eye(2) / (2.0 * math.pi)).ravel()]
     k += [_q(rho, FORCE_FRAC), _q(1.0 + rho * rho, FORCE_FRAC), _q(1.0 / (2.0 * rho), FORCE_FRAC),
           -(1 << FORCE_FRAC), 1 << FORCE_FRAC, 1, 0, _q(a.hysteresis ** 2, FORCE_FRAC)]
+    omr = 1.0 - rho
+    k += [POLAR_METHODS.index(a.method), 0, _q(omr, FORCE_FRAC), _q(abs(omr), FORCE_FRAC), _q(omr * omr, FORCE_FRAC),
+          _q(1.0 / (4.0 * rho), FORCE_FRAC), _q(1.0 + rho, FORCE_FRAC), _q(1.0 / (1.0 + rho), FORCE_FRAC),
+          _q(a.hysteresis, FORCE_FRAC), _q(LINE_SIN_MAX, FORCE_FRAC), _q(LINE_SIN_MAX ** 2, FORCE_FRAC)]
     return np.array(k, dtype=np.int64)
+
+
+# ----------------------------------------------------------------------------- line tracking
+#
+# With c the rings' common angle and e half their difference from opposition (delta_f = c - e,
+# delta_a = c + e + pi, e in [-pi/2, pi/2)), the resultant is
+#
+#     F = (1 - rho) cos(e) v(c) - (1 + rho) sin(e) v'(c),
+#
+# an ellipse turned by c: along the rings' line v'(c) it reaches +-(1 + rho), across it only the
+# pairs' difference. So the half-difference sets the force along the line at once and through zero
+# without a flip (one ring each way), and only the force across the line needs the common angle to
+# turn. Each tick: if the request misses across the line by more than the dead band, c turns towards
+# the exact solution on the branch of least travel (at a rate rising from 0 at the dead band to the
+# slew limit at twice it: noise-sized requests never turn it); then e takes the request's component
+# along the new line (exact once c has arrived), with what is left of the step.
+
+
+@numba.njit(cache=True)
+def _sbam(a):
+    """A binary angle as a signed turn fraction in [-2^31, 2^31)."""
+    return ((a + _HALF) & _MASK) - _HALF
+
+
+@numba.njit(cache=True)
+def _allocate_line_bam(d0, d1, u0, u1, k):
+    """Line tracking in integers (:meth:`PolarAllocation.allocate` with ``method = "line"``): the
+    next ring angles (binary), each within ``k[_STEP]`` of (u0, u1)."""
+    ty, tz, r2 = _request_bam(d0, d1, k)
+    one = np.int64(1) << FORCE_FRAC
+    step = k[_STEP]
+    e = _bam_sdiff(u1, (u0 + _HALF) & _MASK) >> 1
+    c = (u0 + e) & _MASK
+    cc, sc = sincos_bam(c)
+    ce, _se = sincos_bam(e & _MASK)
+    # T . v(c) with v(c) = (-sin c, -cos c)
+    t_v = -_round_shift(ty * sc + tz * cc, UNIT_FRAC)
+    across = t_v - _round_shift(k[_OMR] * ce, UNIT_FRAC)
+    if across < 0:
+        across = -across
+    t_size = isqrt(r2 << FORCE_FRAC)
+    dc = np.int64(0)
+    h = k[_DEAD]
+    if t_size > k[_OMR_ABS] and across > h:
+        s2 = _limit(_round_shift((r2 - k[_OMR2]) * k[_INV4RHO], FORCE_FRAC), np.int64(0), k[_SIN2_MAX])
+        sn = isqrt(s2 << FORCE_FRAC)
+        cn = isqrt((one << FORCE_FRAC) - sn * sn)
+        e_star = atan2_bam(sn, cn)
+        gamma = atan2_bam(-ty, -tz)
+        beta = atan2_bam(-_round_shift(k[_OPR] * sn, FORCE_FRAC), _round_shift(k[_OMR] * cn, FORCE_FRAC))
+        c_p = (gamma - beta) & _MASK
+        c_m = (gamma + beta) & _MASK
+        e_s = _sbam(e_star)
+        tp = abs(_bam_sdiff(c_p, c)) + abs(e_s - e)
+        tm = abs(_bam_sdiff(c_m, c)) + abs(-e_s - e)
+        c_star = c_m if tm < tp else c_p
+        over = across - h
+        dc_max = _div_round(step * (over if over < h else h), h)
+        dc = _limit(_bam_sdiff(c_star, c), -dc_max, dc_max)
+    c = (c + dc) & _MASK
+    cc, sc = sincos_bam(c)
+    # T . v'(c) with v'(c) = (-cos c, sin c); the half-difference's sine is -(that) / (1 + rho)
+    t_p = _round_shift(-ty * cc + tz * sc, UNIT_FRAC)
+    sn_t = _limit(-_round_shift(t_p * k[_INV_OPR], FORCE_FRAC), -k[_SIN_MAX], k[_SIN_MAX])
+    cn_t = isqrt((one << FORCE_FRAC) - sn_t * sn_t)
+    e_t = _sbam(atan2_bam(sn_t, cn_t))
+    room = step - abs(dc)
+    de = _limit(e_t - e, -room, room)
+    # from the applied angles, not from (c, e): e dropped the low bit of an odd difference
+    return (u0 + dc - de) & _MASK, (u1 + dc + de) & _MASK

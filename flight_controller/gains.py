@@ -48,6 +48,7 @@ errors). ``n`` states, ``p`` inputs, ``m_g`` measurements in group ``g``::
     relative_max_rad = 2.97
     # or, for a force-unit design (inputs: fin force over the forward pair's, trim at Delta = pi):
     # kind = "polar"; force_ratio = 0.94; hysteresis = 0.1   (flight_controller.allocation.PolarAllocation)
+    # method = "line"                        # optional: line tracking instead of the exact target ("exact")
 
     [fixed]                                  # optional; written by dumps, checked on load
     word_bits, accumulator_bits, rounding, overflow, angle    # descriptive
@@ -411,8 +412,11 @@ def from_document(document: Mapping[str, Any], source: str = "<memory>") -> Gain
     if "allocation" in document:  # on the validated trim
         polar = isinstance(document["allocation"], Mapping) and document["allocation"].get("kind") == "polar"
         keys = _POLAR_ALLOCATION_KEYS if polar else _ALLOCATION_KEYS
-        al = _table(document, "allocation", keys + (("kind",) if polar else ()), source)
+        al = _table(document, "allocation", keys + (("kind",) if polar else ()), source,
+                    optional=("method",) if polar else ())
         values = {k: _number(al[k], f"allocation.{k}", source) for k in keys}
+        if polar and "method" in al:
+            values["method"] = al["method"]
         try:
             allocation = (PolarAllocation if polar else Allocation)(u_trim_rad=tuple(gains.u_trim_rad), **values)
         except ValueError as exc:
@@ -555,7 +559,8 @@ def _fixed_document(fixed: FixedGains) -> dict[str, Any]:
 
 def _allocation_document(a: Allocation | PolarAllocation) -> dict[str, Any]:
     if isinstance(a, PolarAllocation):
-        return {"kind": "polar", "force_ratio": a.force_ratio, "hysteresis": a.hysteresis}
+        doc = {"kind": "polar", "force_ratio": a.force_ratio, "hysteresis": a.hysteresis}
+        return doc if a.method == "exact" else {**doc, "method": a.method}
     return {"force_ratio": a.force_ratio, "relative_min_rad": a.relative_min_rad,
             "relative_max_rad": a.relative_max_rad}
 

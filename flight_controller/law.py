@@ -243,7 +243,7 @@ class FloatLaw:
         if mode is Mode.FAILSAFE:
             target = wrap_angle(g_all.u_trim_rad)
         elif polar:
-            target = allocation.allocate(-(g_all.K @ x), self._u)
+            target = allocation.allocate(-(g_all.K @ x), self._u, self._step_rad)
         elif allocation is not None:
             lim = self.params.allocation_du_max_rad
             target = allocation.allocate(np.clip(-(g_all.K @ x), -lim, lim))
@@ -470,9 +470,9 @@ class FixedCore:
         #: allocation constants (empty: the linear law); integers, set up here from floats once
         limit = alloc.POLAR_DU_MAX if fixed.allocation is not None and fixed.allocation.polar \
             else params.allocation_du_max_rad
-        self._allocation = (np.zeros(0, np.int64) if fixed.allocation is None else fixed.allocation.with_limit(
-            int(fp.quantize(limit / TWO_PI, fixed.du_fmt))))
         self._max_step = int(fp.quantize(params.slew_rate_dps / 360.0 * gains.dt_s, fixed.du_fmt))
+        self._allocation = (np.zeros(0, np.int64) if fixed.allocation is None else fixed.allocation.with_limit(
+            int(fp.quantize(limit / TWO_PI, fixed.du_fmt)), self._max_step))
         self._n, self._p = gains.n_states, gains.n_inputs
         self._watchdog = _make_watchdog(gains, params.failsafe_timeout_s)
         self._pack_kernel_operands(fixed)

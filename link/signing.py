@@ -8,7 +8,9 @@ module only manages keys and the signing state.
 Key sources
 -----------
 * a file holding either the 32 raw key bytes, or 64 hexadecimal digits (surrounding whitespace
-  allowed, e.g. a trailing newline): :meth:`SigningKey.from_file`;
+  allowed, e.g. a trailing newline): :meth:`SigningKey.from_file`. The file must be a non-empty
+  regular file that neither group nor others may read or write (``chmod 600 FILE``), as ssh
+  demands of a private key: a key others can read lets them forge commands;
 * an environment variable holding 64 hexadecimal digits, its name given in the configuration
   (default :data:`DEFAULT_KEY_ENV`): :meth:`SigningKey.from_env`;
 * a fresh random key per run: :func:`generate_key` (the launcher hands it to its children through
@@ -22,6 +24,7 @@ from __future__ import annotations
 
 import os
 import secrets
+import stat
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -75,12 +78,42 @@ class SigningKey:
 
     @classmethod
     def from_file(cls, path: str | os.PathLike) -> SigningKey:
-        """Read a key file: exactly 32 raw bytes, or 64 hex digits (whitespace allowed)."""
+        """Read a key file: exactly 32 raw bytes, or 64 hex digits (whitespace allowed).
+
+        Raises
+        ------
+        SigningKeyError
+            Naming the file, when it does not exist or cannot be opened, is not a regular file, is
+            readable or writable by group or others (``mode & 0o077``; the message gives the mode in
+            octal and the fix, ``chmod 600 FILE``), is empty, or holds neither form of a key.
+        """
         path = Path(path)
         try:
-            data = path.read_bytes()
+            # O_NONBLOCK: opening a FIFO must not wait for a writer; fstat on the open file, not a
+            # stat of the name, so the checks and the read see the same file
+            fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+        except FileNotFoundError:
+            raise SigningKeyError(f"signing key file {path} does not exist") from None
         except OSError as e:
             raise SigningKeyError(f"signing key file {path}: {e.strerror or e}") from None
+        try:
+            st = os.fstat(fd)
+            if not stat.S_ISREG(st.st_mode):
+                raise SigningKeyError(f"signing key file {path} is not a regular file "
+                                      f"(it is {_file_kind(st.st_mode)})")
+            if st.st_mode & 0o077:
+                raise SigningKeyError(f"signing key file {path} has mode {stat.S_IMODE(st.st_mode):04o}: "
+                                      f"group or others may read or write it; make it private to its "
+                                      f"owner: chmod 600 {path}")
+            with os.fdopen(os.dup(fd), "rb") as f:
+                data = f.read()
+        except OSError as e:
+            raise SigningKeyError(f"signing key file {path}: {e.strerror or e}") from None
+        finally:
+            os.close(fd)
+        if not data:
+            raise SigningKeyError(f"signing key file {path} is empty (expected {KEY_LEN} raw bytes "
+                                  f"or {2 * KEY_LEN} hex digits)")
         if len(data) == KEY_LEN:
             return cls(data)
         try:
@@ -108,9 +141,18 @@ class SigningKey:
         """Write the key as hex to a new file readable by the owner only (mode 0600)."""
         path = Path(path)
         fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        os.fchmod(fd, 0o600)  # O_CREAT's mode does not apply to a file that already exists
         with os.fdopen(fd, "w") as f:
             f.write(self.hex() + "\n")
         return path
+
+
+def _file_kind(mode: int) -> str:
+    for test, name in ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return name
+    return f"file type {stat.S_IFMT(mode):o}"
 
 
 def generate_key() -> SigningKey:

@@ -23,7 +23,7 @@ import numpy as np
 
 from .dynamics import rhs
 from .environment import ON_HELD, sample_steady_fields
-from .fins.servo import servo_step
+from .fins.servo import servo_step_rings
 from .fins.table import FinTableArrays, fin_coefficients
 from .integrator import rk4_combine, rk4_stage_state
 from .jit import borrowing_kernel, inline_kernel
@@ -58,7 +58,8 @@ class FinActuators(NamedTuple):
 
     table : FinTableArrays. angle_rad : (2,) shaft angles (forward, aft), rad, state.
     measured_rad : (2,) encoder readings, rad. cmd_rad : (2,) commanded angles, rad (input).
-    servo : (3,) [tau_s, rate_max_rad_s, quant_rad].
+    servo : (4,) [tau_s, rate_max_forward_rad_s, rate_max_aft_rad_s, quant_rad] (a rate limit of each
+        ring's own, so that an injected fault can slow or stop one ring: :mod:`plant.faults`).
     alpha_beta_mid_rad : (2, 2) alpha and beta at the midpoints of the last step (row 0) and of the
         one before (row 1), rad: state of the midpoint extrapolation, NaN until those steps exist.
     """
@@ -74,7 +75,7 @@ class FinActuators(NamedTuple):
 def make_actuators(table: FinTableArrays, angle0_rad, tau_s: float, rate_max_rad_s: float, quant_rad: float) -> FinActuators:
     a = np.asarray(angle0_rad, dtype=float).reshape(2).copy()
     return FinActuators(table=table, angle_rad=a, measured_rad=a.copy(), cmd_rad=a.copy(),
-                        servo=np.array([tau_s, rate_max_rad_s, quant_rad], dtype=float),
+                        servo=np.array([tau_s, rate_max_rad_s, rate_max_rad_s, quant_rad], dtype=float),
                         alpha_beta_mid_rad=np.full((2, 2), np.nan))
 
 
@@ -169,8 +170,8 @@ def advance_with_fins(y, t_ns, dt_ns, n_steps, quat_index, model, env, fin_coef,
             work.out_of_mesh[0] += sample_steady_fields(env, t + h, work.P, work.hints)
         f0 = act.angle_rad[0]
         a0 = act.angle_rad[1]
-        servo_step(act.angle_rad, act.cmd_rad, dt, act.servo[0], act.servo[1], act.servo[2],
-                   act.angle_rad, act.measured_rad)
+        servo_step_rings(act.angle_rad, act.cmd_rad, dt, act.servo[0], act.servo[1], act.servo[2], act.servo[3],
+                         act.angle_rad, act.measured_rad)
         if mid[1, 0] == mid[1, 0]:
             alpha, beta = 2.0 * mid[0, 0] - mid[1, 0], 2.0 * mid[0, 1] - mid[1, 1]
         elif mid[0, 0] == mid[0, 0]:  # one step of history: hold its value

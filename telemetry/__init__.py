@@ -8,6 +8,7 @@ A sink only: it reads what the plant and the controller publish and never feeds 
 * :mod:`telemetry.tlog` -- ``.tlog`` writer and reader (pymavlink's format), spec-true re-encoding
 * :mod:`telemetry.angles` -- fin angles unwrapped, commanded and achieved on one turn
 * :mod:`telemetry.rrdread` -- reading a recording back into numpy
+* :mod:`telemetry.metrics` -- the run metrics (deviation, capture, trajectory digest) of a run's summary
 * :mod:`telemetry.review` -- ``drogue-hil review``: metrics, plots, report
 * :mod:`telemetry.synthetic` -- full-rate synthetic traffic for tests and benchmarks
 """

@@ -1,7 +1,7 @@
 """Post-flight review of recorded runs: metrics, plots and a short report (``drogue-hil review``).
 
 The metrics are recomputed from the recording alone, with the functions the plant uses
-(:func:`drogue_hil.metrics.deviation_metrics`, :func:`drogue_hil.metrics.trajectory_digest`), on the
+(:func:`telemetry.metrics.deviation_metrics`, :func:`telemetry.metrics.trajectory_digest`), on the
 ``plant/p_TD_T`` rows (float64 scalars, exactly as published) at ``t_s = t_ns * 1e-9`` and with the
 reference position, settling time and capture radius of the run's ``run_info`` record; so they
 equal the run summary's when the recording holds the same samples (always in lockstep; a realtime
@@ -26,6 +26,12 @@ degrees, unwrapped (:mod:`telemetry.angles`; the plant reports [0, 360), the con
 controller's watchdog was degraded or in fail-safe and where the plant held its fail-safe; each
 run is named in the legends by scenario, profile, control arm and seed. The fin forces the
 allocation requests and achieves are not in the records, which the report says.
+
+A recording that ends early (the recorder killed mid-write, the disk full: the ``.rrd`` cut inside a
+message, or never closed) is reviewed on what is readable up to the cut (:mod:`telemetry.rrdread`),
+and the review says how much of the run it covers and why it ends early, as far as the recorder's
+statistics (``recorder.json`` beside the recording: its counters, written at every flush, and how
+it stopped) and the run summary tell. A missing or unfinished ``recorder.json`` is said too.
 """
 
 from __future__ import annotations
@@ -37,11 +43,11 @@ from pathlib import Path
 
 import numpy as np
 
-from drogue_hil.metrics import deviation_metrics, trajectory_digest
 from link.samples import FinMode
 
 from .angles import continuous_deg, fin_pair_deg
-from .rrdread import Recording, RecordingError, read_recording
+from .metrics import deviation_metrics, trajectory_digest
+from .rrdread import Framing, Recording, RecordingError, read_recording
 
 #: Per-frame one-way latency (realtime): one entity per stream whose rows carry the frame's own t_ns.
 _LATENCY_ENTITIES = {"imu": "/sensors/imu/f_D", "attitude": "/sensors/attitude/q_TD",
@@ -54,6 +60,12 @@ _WANTED = ["/plant/p_TD_T", "/plant/fin_rad", "/plant/fin_cmd_rad", "/link/**", 
 #: Shaded spans of the time plots: (what, face colour, hatch).
 _SPAN_STYLE = {"controller degraded": ("#f0a030", None), "controller fail-safe": ("#d62728", None),
                "plant fail-safe": ("none", "////")}
+#: The recorder's statistics file beside its recording (``drogue-hil record --stats``, the launcher's).
+RECORDER_STATS = "recorder.json"
+#: What the recorder logs about itself, per flush: not in its ``samples_logged``.
+_RECORDER_OWN = "/link/recorder/"
+#: How the recorder says it stopped after draining the run (``stopped_by``).
+_CLEAN_STOP = "plant poweroff"
 FIN_FORCE_NOTE = ("the fin forces the allocation requests and achieves are not recorded (neither the plant nor "
                   "the controller records carry them): no force plot.")
 
@@ -100,6 +112,160 @@ def _sidecar_summary(rrd: Path) -> dict | None:
         return None
 
 
+def recording_path(path: Path) -> Path:
+    """The recording a command-line argument names: the file itself, or a run folder's ``run.rrd``
+    (else the folder's only ``.rrd``)."""
+    path = Path(path)
+    if not path.is_dir():
+        return path
+    if (path / "run.rrd").is_file():
+        return path / "run.rrd"
+    found = sorted(path.glob("*.rrd"))
+    if len(found) != 1:
+        raise RecordingError(f"{path}: a run folder without run.rrd and with {len(found)} other .rrd files: "
+                             "name the recording")
+    return found[0]
+
+
+def _recorder_stats(rrd: Path) -> tuple[dict | None, str | None]:
+    """The recorder's statistics beside ``rrd`` (``recorder.json`` naming a file of this name), or
+    None and a sentence saying why there are none."""
+    f = rrd.parent / RECORDER_STATS
+    if not f.exists():
+        return None, (f"no {RECORDER_STATS} beside {rrd.name}: the recorder's statistics are missing (it ended "
+                      "before its first flush, or the recording was copied alone), so how much of the run it "
+                      "logged and how it stopped are unknown")
+    try:
+        s = json.loads(f.read_text())
+    except (OSError, ValueError) as e:
+        return None, f"{f} is unreadable ({e}): how much of the run the recorder logged is unknown"
+    if not isinstance(s, dict):
+        return None, f"{f} holds no statistics object: how much of the run the recorder logged is unknown"
+    named = s.get("rrd")
+    if named is not None and Path(str(named)).name != rrd.name:
+        return None, f"{f} describes another recording ({named}): not used"
+    return s, None
+
+
+def _stop_words(stats: dict) -> str | None:
+    """How the recorder stopped, as a clause; None if it stopped cleanly (after the plant's poweroff)."""
+    if "stopped_by" not in stats:
+        return f"{RECORDER_STATS} does not say how the recorder stopped"
+    why = stats["stopped_by"]
+    if why is None:
+        return (f"the recorder did not finish: {RECORDER_STATS} is from one of its flushes (stopped_by null), "
+                "so it was killed, or is still recording")
+    if why != _CLEAN_STOP:
+        return f"the recorder was stopped by {why} before the plant's poweroff"
+    return None
+
+
+def _cut_words(name: str, fr: Framing) -> str:
+    """Where the file ends early, as a clause."""
+    if fr.cut == "message":
+        _, declared, written = fr.cut_message
+        return (f"{name} is cut inside a message at byte {fr.size:,}: readable up to byte {fr.readable:,} of "
+                f"{fr.size:,} (the cut message has {written:,} of its {declared:,} bytes)")
+    if fr.cut == "message header":
+        return (f"{name} is cut inside a message header at byte {fr.size:,}: readable up to byte {fr.readable:,} "
+                f"of {fr.size:,}")
+    return (f"{name} ends at byte {fr.size:,} between two messages, without the closing message the recorder "
+            "writes last (all of it is readable)")
+
+
+def _run_length(run: Run) -> tuple[float | None, str | None]:
+    """The run's length (s) and where it comes from: the run summary's, else the one run_info planned."""
+    for value, source in (((run.summary or {}).get("duration_s"), "summary.json"),
+                          (run.meta.get("duration_s"), "planned, run_info")):
+        if isinstance(value, int | float) and not isinstance(value, bool):
+            return float(value), source
+    return None, None
+
+
+def recording_coverage(run: Run, rec: Recording) -> dict:
+    """How much of the run the recording holds and, when it ends early, why (as far as known).
+
+    Returns a JSON-ready dict: the file's framing (``closed``, ``bytes``, ``readable_bytes``,
+    ``cut``), ``covers_s`` (the last plant sample's sim time, s) against ``run_s`` (the run's
+    length, s: :func:`_run_length`), the samples readable against those ``recorder.json`` counts as
+    logged (``samples`` / ``samples_logged`` / ``samples_lost``; the same for the plant records),
+    how the recorder stopped, ``complete`` (True: closed, whole, nothing lost, stopped after the
+    plant's poweroff; False: it ends early or the recorder says it stopped early; None: cannot
+    tell) and ``notes``, the sentences the review prints.
+    """
+    fr = rec.framing or Framing(0, 0, 0, True)
+    stats, missing = _recorder_stats(run.path)
+    samples = sum(n for p, n in rec.rows.items() if not p.startswith(_RECORDER_OWN))
+    plant = len(run.t_ns)
+    covers_s = float(run.t_ns[-1] * 1e-9)
+    run_s, run_s_from = _run_length(run)
+    logged = stats.get("samples_logged") if stats else None
+    plant_logged = (((stats or {}).get("keys") or {}).get("telemetry/plant") or {}).get("decoded")
+    lost = max(logged - samples, 0) if isinstance(logged, int) else None
+    plant_lost = max(plant_logged - plant, 0) if isinstance(plant_logged, int) else None
+    stop = _stop_words(stats) if stats else None
+    out = {"closed": fr.closed, "bytes": fr.size, "readable_bytes": fr.readable, "messages": fr.messages,
+           "cut": None if fr.cut is None else {
+               "inside": fr.cut, "at_byte": fr.size, "readable_to_byte": fr.readable,
+               "message_bytes": fr.cut_message[1] if fr.cut_message else None,
+               "message_written": fr.cut_message[2] if fr.cut_message else None,
+               "closing_message": bool(fr.cut_message and fr.data_whole)},
+           "covers_s": covers_s, "run_s": run_s, "run_s_from": run_s_from,
+           "samples": samples, "samples_logged": logged, "samples_lost": lost,
+           "plant_records": plant, "plant_records_logged": plant_logged, "plant_records_lost": plant_lost,
+           "recorder_stats": str(run.path.parent / RECORDER_STATS) if stats else None,
+           "stopped_by": (stats or {}).get("stopped_by"), "notes": []}
+    notes = out["notes"]
+    span = (f"after t = {covers_s:.3f} s of the run's {run_s:.3f} s ({run_s_from})" if run_s is not None else
+            f"after t = {covers_s:.3f} s (the run's length is unknown)")
+    if lost:
+        counted = (f"{lost:,} samples lost at the cut ({RECORDER_STATS} counts {logged:,} logged, {samples:,} are "
+                   "readable" + (f"; plant records: {plant_lost:,} of {plant_logged:,} lost)" if plant_lost is not None
+                                 else ")"))
+    elif lost is not None and "stopped_by" in stats and stats["stopped_by"] is None:
+        counted = (f"all {logged:,} samples {RECORDER_STATS} counts (as of the recorder's last flush) are readable: "
+                   "what it wrote after that flush is lost, how much is unknown")
+    elif lost is not None:
+        counted = f"none of the {logged:,} samples {RECORDER_STATS} counts is lost"
+    else:
+        counted = "how many samples were lost is unknown"
+    if not fr.data_whole:
+        if stats is None:
+            why = "why is unknown"
+        elif stop is not None:
+            why = "why: " + stop
+        else:
+            why = (f"why: the recorder closed the file after the plant's poweroff, so the file was cut afterwards "
+                   "(a copy cut short) or the disk filled up while it was written")
+        notes.append(f"recording ends early: {_cut_words(run.path.name, fr)}, {span}; {counted}; {why}.")
+        out["complete"] = False
+    else:
+        if fr.cut is not None:
+            notes.append(f"{run.path.name}'s closing message (its manifest) is cut at byte {fr.size:,}: every data "
+                         "message is whole.")
+        if stop is not None:
+            notes.append(f"recording incomplete: {stop}; the recording holds the run up to t = {covers_s:.3f} s"
+                         + (f" of its {run_s:.3f} s ({run_s_from})" if run_s is not None else "") + f"; {counted}.")
+        elif lost:
+            notes.append(f"recording incomplete: {counted}.")
+        out["complete"] = None if stats is None or "stopped_by" not in stats else (stop is None and not lost)
+    if missing is not None:
+        notes.append(missing + ".")
+    if out["complete"] is not True:
+        for f in (run.summary or {}).get("failures") or []:
+            if isinstance(f, str) and f.startswith("recording incomplete"):
+                notes.append(f"the run summary says: {f}.")
+    return out
+
+
+def _ends_early(rec: Recording) -> str:
+    """`` (...)`` saying where the file ends, for an error about what is missing from it; or ``""``."""
+    fr = rec.framing
+    if fr is None or fr.data_whole:
+        return ""
+    return f" ({_cut_words('the file', fr)})"
+
+
 class Run:
     """What the review needs of one recording."""
 
@@ -108,7 +274,7 @@ class Run:
         info = rec.run_info()
         if info is None:
             raise RecordingError(f"{rec.path}: no run_info record (reference position, settling time, "
-                                 "capture radius) in the recording")
+                                 f"capture radius) in the recording{_ends_early(rec)}")
         self.meta = info.get("meta", {})
         fields = info.get("fields", {})
         try:
@@ -120,7 +286,7 @@ class Run:
                                  "settling_s, capture_radius_m") from None
         p = rec.entities.get("/plant/p_TD_T")
         if p is None or len(p) == 0:
-            raise RecordingError(f"{rec.path}: no plant data (plant/p_TD_T) in the recording")
+            raise RecordingError(f"{rec.path}: no plant data (plant/p_TD_T) in the recording{_ends_early(rec)}")
         self.t_ns = p.t_ns
         self.p = p.scalars()
         if self.p.shape[1] != 3:
@@ -137,6 +303,7 @@ class Run:
         ev = rec.entities.get("/events")
         self.events = [] if ev is None else [(int(t), lv[0], tx[0]) for t, lv, tx in
                                              zip(ev.t_ns, ev.components["TextLog:level"], ev.components["TextLog:text"])]
+        self.coverage = recording_coverage(self, rec)
 
     @staticmethod
     def _series(rec: Recording, path: str):
@@ -239,6 +406,7 @@ class Run:
             "latency_ms": {k: v for k, v in lat.items() if v is not None} or None,
             "warnings": sum(1 for _, lv, _ in self.events if lv in ("WARN", "ERROR")),
             "notes": list(self.notes),
+            "recording": self.coverage,
         }
         if self.summary is not None:
             keys = ("peak_deviation_m", "rms_deviation_m", "final_deviation_m", "within_capture_radius",
@@ -385,12 +553,22 @@ def plot_latency(runs: list[Run], path: Path) -> Path | None:
     return path
 
 
+def _recording_cell(c: dict) -> str:
+    """The report's one-word account of the recording (the notes say the rest)."""
+    if c["complete"] is True:
+        return "complete"
+    if not c["closed"] and not (c["cut"] or {}).get("closing_message"):
+        return f"ends early (t = {c['covers_s']:.3f} s)"
+    return "incomplete" if c["complete"] is False else "cannot tell (see notes)"
+
+
 def _report(metrics: list[dict], plots: dict[str, Path | None], out: Path, notes: list[str]) -> Path:
     lines = ["# Post-flight review", ""]
     lines += ["| | " + " | ".join(m["label"] for m in metrics) + " |",
               "|---|" + "---|" * len(metrics)]
     rows = [("file", lambda m: f"`{m['file']}`"), ("scenario", lambda m: m["scenario"]),
             ("profile", lambda m: m["profile"] or "-"), ("seed", lambda m: m["seed"]), ("control", lambda m: m["control"]),
+            ("recording", lambda m: _recording_cell(m["recording"])),
             ("samples", lambda m: m["samples"]), ("duration (s)", lambda m: f"{m['duration_s']:.2f}"),
             ("peak y / z / radial (m)", lambda m: "{y:.4f} / {z:.4f} / {radial:.4f}".format(**m["peak_deviation_m"])),
             ("RMS y / z (m)", lambda m: "{y:.4f} / {z:.4f}".format(**m["rms_deviation_m"])),
@@ -406,7 +584,7 @@ def _report(metrics: list[dict], plots: dict[str, Path | None], out: Path, notes
     lines += [f"| {name} | " + " | ".join(str(f(m)) for m in metrics) + " |" for name, f in rows]
     lines.append("")
     for m in metrics:
-        for n in m["notes"]:
+        for n in m["recording"]["notes"] + m["notes"]:
             lines.append(f"- {m['label']}: {n}")
     lines += [f"- {n}" for n in notes]
     lines.append("")
@@ -427,7 +605,9 @@ def _report(metrics: list[dict], plots: dict[str, Path | None], out: Path, notes
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="drogue-hil review", description="Metrics, plots and a report of recorded flights.")
     p.add_argument("files", nargs="+", type=Path, metavar="FILE.rrd",
-                   help="one recording, or two (controlled and uncontrolled) to compare")
+                   help="one recording, or two (controlled and uncontrolled) to compare; a run folder stands "
+                        "for its run.rrd. A recording cut short is reviewed up to the cut, and the review "
+                        "says so")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: review/ beside the first file)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout, nothing else")
     p.add_argument("--quiet", action="store_true", help="no progress bar on stderr (shown only on a terminal)")
@@ -451,7 +631,7 @@ def review(files: list[Path], out: Path, progress=None) -> dict:
     runs = []
     for f in files:
         bar.set_postfix_str(f"reading {f}")
-        runs.append(Run(read_recording(f, _WANTED)))
+        runs.append(Run(read_recording(recording_path(f), _WANTED)))
         bar.update()
     out.mkdir(parents=True, exist_ok=True)
     metrics = [r.metrics() for r in runs]
@@ -473,14 +653,19 @@ def main(argv: list[str] | None = None) -> int:
     if len(args.files) > 2:
         print("drogue-hil review: give one recording, or two to compare", file=sys.stderr)
         return 2
-    out = args.out or args.files[0].parent / "review"
+    try:
+        files = [recording_path(f) for f in args.files]
+    except RecordingError as e:
+        print(f"drogue-hil review: {e}", file=sys.stderr)
+        return 2
+    out = args.out or files[0].parent / "review"
     from tqdm import tqdm
 
     # stderr only, and only on a terminal (disable=None) unless --quiet: stdout stays the result's
     with tqdm(total=len(args.files) + 5, desc="review", unit="step", file=sys.stderr, leave=False,
               disable=True if args.quiet else None) as bar:
         try:
-            result = review(args.files, out, bar)
+            result = review(files, out, bar)
         except RecordingError as e:
             bar.close()
             print(f"drogue-hil review: {e}", file=sys.stderr)
@@ -496,6 +681,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{m['file']} ({m['label']}): peak y {m['peak_deviation_m']['y']:.3f} m, "
                   f"z {m['peak_deviation_m']['z']:.3f} m, radial {m['peak_deviation_m']['radial']:.3f} m; "
                   f"within Rc: {m['within_capture_radius']}; digest {m['trajectory_digest']}")
+            for n in m["recording"]["notes"]:
+                print(f"  {n}")
         print(f"report: {result['report']}")
     return 0
 

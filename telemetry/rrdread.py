@@ -5,12 +5,23 @@ rerun-sdk 0.41 has no ``rerun.dataframe``; :class:`rerun.chunk.RrdReader` stream
 ``send_columns`` call wrote, so an entity's samples are spread over several chunks, one per flush:
 :func:`read_recording` concatenates them and sorts each entity by ``sim_time`` (stably, so rows
 with equal sim time keep their arrival order).
+
+A recording cut short (the recorder killed mid-write, the disk full) is read up to the cut.
+:func:`walk_frames` steps over the file's framing, as rerun-sdk 0.41 writes it: a 12-byte file
+header (``RRF2``, the writer's version, the encoding options), then messages, each a 16-byte header
+(kind, payload length: little-endian u64) and its payload; kind 0 ends the stream, and a 32-byte
+locator of the manifest ending in ``RRF2FOOT`` may follow it. The SDK's reader takes a file that
+ends between two messages but refuses one that ends inside a message, so :func:`read_recording`
+hands it a copy of the whole messages before the cut and says in :attr:`Recording.framing` where
+the file ends.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import struct
+import tempfile
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,6 +34,86 @@ from .scene import RECEIVE_TIME, RECORDER_INFO, SIM_TIME
 
 class RecordingError(ValueError):
     """The file is missing, not a Rerun recording, or lacks what was asked for."""
+
+
+_FILE_MAGIC = b"RRF2"
+_FILE_HEADER = 12  # magic, writer version, encoding options
+_MESSAGE_HEADER = struct.Struct("<QQ")  # kind, payload length
+_END = 0  # the kind of the message that closes a stream
+
+
+@dataclass(frozen=True)
+class Framing:
+    """How far an ``.rrd``'s framing holds.
+
+    Attributes
+    ----------
+    size : bytes in the file.
+    readable : bytes up to the end of the last whole message (the file header included).
+    messages : whole messages, the end-of-stream one included.
+    closed : the end-of-stream message is there (the writer closed the file).
+    cut : None, or where the file ends inside something: ``"message header"`` or ``"message"``.
+    cut_message : (kind, declared bytes, written bytes) of the message the file ends in (header
+        included), when its header is whole; else None. Kind 0 is the closing message (the manifest).
+    """
+
+    size: int
+    readable: int
+    messages: int
+    closed: bool
+    cut: str | None = None
+    cut_message: tuple[int, int, int] | None = None
+
+    @property
+    def data_whole(self) -> bool:
+        """Every data message is whole: the file is closed, or cut only inside its closing message."""
+        return self.closed or (self.cut_message is not None and self.cut_message[0] == _END)
+
+
+def walk_frames(path: str | os.PathLike) -> Framing:
+    """Step over the messages of an ``.rrd`` (headers only: a seek and a 16-byte read each).
+
+    Raises
+    ------
+    RecordingError
+        Missing file, no ``RRF2`` file header, or a file cut inside its file header.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise RecordingError(f"{path}: no such file")
+    size = path.stat().st_size
+    with path.open("rb") as f:
+        head = f.read(_FILE_HEADER)
+        if len(head) < _FILE_HEADER and _FILE_MAGIC.startswith(head[:4]):
+            what = ("empty (0 bytes)" if not head else
+                    f"cut at byte {len(head)}, inside its {_FILE_HEADER}-byte file header")
+            raise RecordingError(f"{path}: nothing readable: the file is {what}")
+        if head[:4] != _FILE_MAGIC:
+            raise RecordingError(f"{path}: not a readable Rerun recording (no RRF2 file header)")
+        off, n = _FILE_HEADER, 0
+        while off < size:
+            f.seek(off)
+            h = f.read(_MESSAGE_HEADER.size)
+            if len(h) < _MESSAGE_HEADER.size:
+                return Framing(size, off, n, False, "message header")
+            kind, length = _MESSAGE_HEADER.unpack(h)
+            end = off + _MESSAGE_HEADER.size + length
+            if end > size:
+                return Framing(size, off, n, False, "message", (kind, end - off, size - off))
+            off, n = end, n + 1
+            if kind == _END:
+                return Framing(size, off, n, True)
+    return Framing(size, off, n, False)
+
+
+def _copy_prefix(src: Path, dst: Path, n: int) -> None:
+    with src.open("rb") as fi, dst.open("wb") as fo:
+        while n > 0:
+            block = fi.read(min(n, 1 << 22))
+            if not block:
+                break
+            fo.write(block)
+            n -= len(block)
 
 
 @dataclass
@@ -56,11 +147,17 @@ class Entity:
 
 @dataclass
 class Recording:
-    """One recording read back: temporal entities and static components."""
+    """One recording read back: temporal entities and static components.
+
+    ``framing``: where the file ends (:func:`walk_frames`); ``rows``: temporal rows per entity path,
+    every entity of the file (also those not read).
+    """
 
     path: Path
     entities: dict[str, Entity]
     static: dict[str, dict]
+    framing: Framing | None = None
+    rows: dict[str, int] = field(default_factory=dict)
 
     def run_info(self) -> dict | None:
         """The run_info record as the recorder stored it (``{"t_ns", "fields", "meta"}``), or None."""
@@ -98,47 +195,95 @@ def _rows(col: pa.Array) -> list:
     return out
 
 
+def _wanted(path: str, patterns: list[str] | None) -> bool:
+    """``path`` matches one of ``patterns`` (entity paths; ``/a/**``: ``/a`` and everything below)."""
+    if patterns is None:
+        return True
+    for p in patterns:
+        if p.endswith("/**"):
+            if path == p[:-3] or path.startswith(p[:-2]):
+                return True
+        elif path == p:
+            return True
+    return False
+
+
+def _nothing_readable(path: Path, fr: Framing) -> str:
+    if fr.messages == 0:
+        at = (f"is cut at byte {fr.size:,}, inside its first message" if fr.cut else
+              f"holds only its {_FILE_HEADER}-byte file header")
+        return f"{path}: nothing readable: the file {at}"
+    return (f"{path}: nothing readable: the file ends at byte {fr.size:,} after {fr.messages} whole messages, "
+            "none of them a recording's")
+
+
 def read_recording(path: str | os.PathLike, entities: list[str] | None = None) -> Recording:
-    """Read an ``.rrd`` (all entities, or only the paths in ``entities``, e.g. ``["/plant/p_TD_T"]``).
+    """Read an ``.rrd`` (all entities, or only the paths in ``entities``, e.g. ``["/plant/p_TD_T"]``
+    or ``"/link/**"``), up to where it is cut if it is cut (:attr:`Recording.framing` says where).
 
     Raises
     ------
     RecordingError
-        Missing file, unreadable file, or no recording in it.
+        Missing file, unreadable file, nothing readable before a cut, or no recording in it.
     """
     path = Path(path)
-    if not path.is_file():
-        raise RecordingError(f"{path}: no such file")
+    fr = walk_frames(path)
+    if fr.messages == 0:
+        raise RecordingError(_nothing_readable(path, fr))
+    with tempfile.TemporaryDirectory(prefix="rrd-salvage-") as tmp:
+        src = path
+        if fr.cut is not None:  # the SDK refuses a partial message: read a copy of the whole ones
+            src = Path(tmp) / path.name
+            try:
+                _copy_prefix(path, src, fr.readable)
+            except OSError as e:
+                raise RecordingError(f"{path}: cut at byte {fr.size:,}; copying its first {fr.readable:,} readable "
+                                     f"bytes to {tmp} failed ({e.strerror or e})") from None
+        batches, rows = _read_chunks(path, src, fr, entities)
+    return _assemble(path, batches, rows, fr)
+
+
+def _read_chunks(path: Path, src: Path, fr: Framing, entities: list[str] | None):
+    """(entity path, is static, record batch) of the wanted chunks, and temporal rows per entity."""
     from rerun.chunk import RrdReader
 
+    wanted = None if entities is None else list(entities) + ["/run_info", "/" + RECORDER_INFO]
+    cut = f" (read up to the cut: the first {fr.readable:,} of {fr.size:,} bytes)" if fr.cut else ""
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # "no footer": a recording cut short by a crash is still readable
-            reader = RrdReader(path)
+            reader = RrdReader(src)
             if not reader.recordings():
+                if not fr.closed:
+                    raise RecordingError(_nothing_readable(path, fr))
                 raise RecordingError(f"{path}: no Rerun recording in the file")
-            stream = reader.stream()
-            if entities is not None:
-                stream = stream.filter(content=list(entities) + ["/run_info", "/" + RECORDER_INFO])
-            chunks = stream.to_chunks()
+            batches, rows = [], {}
+            for ch in reader.stream():
+                if not ch.is_static:
+                    rows[ch.entity_path] = rows.get(ch.entity_path, 0) + ch.num_rows
+                if _wanted(ch.entity_path, wanted):
+                    batches.append((ch.entity_path, ch.is_static, ch.to_record_batch()))
     except RecordingError:
         raise
     except (RuntimeError, ValueError, OSError) as e:
-        raise RecordingError(f"{path}: not a readable Rerun recording ({e})") from None
+        raise RecordingError(f"{path}: not a readable Rerun recording{cut} ({e})") from None
+    return batches, rows
+
+
+def _assemble(path: Path, batches: list, rows: dict[str, int], fr: Framing) -> Recording:
     parts: dict[str, list] = {}
     static: dict[str, dict] = {}
-    for ch in chunks:
-        rb = ch.to_record_batch()
+    for entity_path, is_static, rb in batches:
         comps = [n for n in rb.schema.names
                  if (rb.schema.field(n).metadata or {}).get(b"rerun:kind") == b"data"]
-        if ch.is_static:
-            d = static.setdefault(ch.entity_path, {})
+        if is_static:
+            d = static.setdefault(entity_path, {})
             for n in comps:
                 d[n] = rb.column(n).to_pylist()[-1]
             continue
         if SIM_TIME not in rb.schema.names or not comps:
             continue
-        parts.setdefault(ch.entity_path, []).append(
+        parts.setdefault(entity_path, []).append(
             (_index(rb, SIM_TIME), _index(rb, RECEIVE_TIME), {n: _rows(rb.column(n)) for n in comps}))
     out = {}
     for ent, ps in parts.items():
@@ -148,4 +293,4 @@ def read_recording(path: str | os.PathLike, entities: list[str] | None = None) -
         comps = {n: [v for p in ps for v in p[2].get(n, [None] * len(p[0]))] for n in names}
         order = np.argsort(t, kind="stable")
         out[ent] = Entity(t[order], r[order], {n: [c[i] for i in order] for n, c in comps.items()})
-    return Recording(path, out, static)
+    return Recording(path, out, static, fr, rows)

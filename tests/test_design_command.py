@@ -21,7 +21,7 @@ def test_shipped_design_passes_the_nonlinear_check(tmp_path):
     assert rc == 0, err
     c = r["nonlinear_check"]
     assert c["passed"] and c["peak_radial_m"] < c["limit_m"]
-    assert out.exists() and not list(tmp_path.glob("*.candidate.toml"))
+    assert out.exists() and not list(tmp_path.glob("*candidate*"))
 
 
 def test_gains_that_pass_the_linear_checks_but_wander_are_refused(tmp_path):
@@ -43,4 +43,4 @@ def test_gains_that_pass_the_linear_checks_but_wander_are_refused(tmp_path):
     rc, _, err = design(str(cfg), "--profile", "", "--set", f"design.gains_file={gains}")
     assert rc == 2
     assert "not the nonlinear plant" in err and "Nothing written" in err
-    assert not gains.exists() and not list(tmp_path.glob("*.candidate.toml"))
+    assert not gains.exists() and not list(tmp_path.glob("*candidate*"))

@@ -11,6 +11,7 @@ import control
 import numpy as np
 import pytest
 
+from drogue_hil import assembly as A
 from drogue_hil import design as D
 from drogue_hil.config import CONFIG_DIR, load_config
 from flight_controller.allocation import PolarAllocation
@@ -28,7 +29,7 @@ def cfg():
 
 @pytest.fixture(scope="module")
 def trimmed(cfg):
-    return D.trim(cfg)
+    return A.trim(cfg)
 
 
 def test_trim_opposes_the_rings_and_leaves_only_the_pairs_difference(cfg, trimmed):
@@ -36,12 +37,12 @@ def test_trim_opposes_the_rings_and_leaves_only_the_pairs_difference(cfg, trimme
     assert abs((u0[1] - u0[0]) % (2 * math.pi) - math.pi) < 1e-9
     f_f, f_a = (D.drogue_qs_n(model, env, eq) * c for c in D.pair_force_coefficients(tab))
     qs = D.drogue_qs_n(model, env, eq)
-    c = D.fin_function(tab)(0.0, 0.0, u0[0], u0[1])
+    c = A.fin_function(tab)(0.0, 0.0, u0[0], u0[1])
     # without crossflow the net fin force is the pairs' difference (4 N), not their sum (133 N)
     assert qs * math.hypot(c[1], c[2]) == pytest.approx(abs(f_f - f_a), abs=0.5)
     # at the trim's own angle of attack (the opposed pairs' couple tilts the drogue ~1 deg) the
     # plates' crossflow adds some: still a tenth of the sum
-    c = D.fin_function(tab)(eq.alpha_rad, eq.beta_rad, u0[0], u0[1])
+    c = A.fin_function(tab)(eq.alpha_rad, eq.beta_rad, u0[0], u0[1])
     assert qs * math.hypot(c[1], c[2]) < 0.12 * (f_f + f_a)
 
 
@@ -51,7 +52,7 @@ def test_force_input_puts_one_newton_on_the_drogue(cfg, trimmed):
     work = make_work(model.n)
     y = eq.state()
     ydot = np.zeros_like(y)
-    base = D.fin_function(tab)(eq.alpha_rad, eq.beta_rad, u0[0], u0[1])
+    base = A.fin_function(tab)(eq.alpha_rad, eq.beta_rad, u0[0], u0[1])
     rhs(0.0, y, ydot, model, env, base, work)
     f0 = work.F_aero_T.copy()
     for j, axis in ((0, 1), (1, 2)):  # F_y starboard -> tanker Y, F_z down -> tanker Z (drogue ~ level)
@@ -91,7 +92,7 @@ def test_balancing_in_sensor_units_keeps_what_the_gyros_see_of_a_gust(cfg, trimm
     the drogue makes; in units of the sensors' noise the 24-state model keeps both."""
     model, env, tab, u0, eq = trimmed
     env_g, track = D._gust_environment(env)
-    ring = D.fin_function(tab)
+    ring = A.fin_function(tab)
 
     def set_gust(u):
         track[:, 1], track[:, 2] = u[0], u[1]

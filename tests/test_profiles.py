@@ -55,7 +55,8 @@ def _constant_track(g):
 @pytest.fixture(scope="module")
 def chain():
     """A straight 10-link chain trailing aft and the rhs inputs, no fins."""
-    from drogue_hil.assembly import flight_condition, model_from_config
+    from drogue_hil.assembly import model_from_config
+    from drogue_hil.flight import flight_condition
 
     c = dataclasses.replace(cfg(), hose=dataclasses.replace(cfg().hose, segments=10))
     fc = flight_condition(c)
@@ -122,16 +123,32 @@ def test_force_scale_scales_the_ring_dependent_part_only():
     np.testing.assert_array_equal(via_config.data, scaled.data)
 
 
-# Recorded on the code before issue 15 (7 s, seed 1, no profile, fins at trim): the default path
-# must not change by one bit.
-BEFORE = {"combined": "301346601de52c57", "turbulence": "c0717928efcc1dd9"}
+# Recorded on the code before issue 15 (7 s, seed 1, no profile, fins at trim): the drogue's
+# position (tanker axes, m) at t = 1, 2, ..., 7 s. Compiled numpy/numba kernels round differently
+# on different CPUs (SIMD transcendental functions), so the cross-machine check is to 1 um; the
+# bit-for-bit promise is checked on one machine below (the profile machinery at its defaults).
+BEFORE_P_D_T = {"combined": [
+    [-39.680530962666055, 13.071229175373714, 5.259216532129604],
+    [-39.643972838395605, 13.773779075360903, 5.251258108698252],
+    [-38.8884754409416, 13.345816198468945, 8.33037221054183],
+    [-39.539290672509765, 12.998724260946293, 5.648819491634305],
+    [-39.39224886876864, 12.719011314353484, 6.706951916354556],
+    [-39.48855806454952, 12.253975954239678, 6.2743137782027265],
+    [-39.60777884266379, 13.082897293488696, 5.708580033185824]]}
 
 
 @pytest.mark.parametrize("scenario", ["combined"])
-def test_default_path_is_bit_identical_to_before(scenario):
+def test_default_path_is_the_one_before_profiles(scenario):
     from drogue_hil.simulation import simulate
 
-    assert simulate(cfg(scenario), control=False)["trajectory_digest"] == BEFORE[scenario]
+    base = simulate(cfg(scenario), control=False)
+    s = base["_series"]
+    idx = [int(np.searchsorted(s["t_s"], t - 1e-9)) for t in range(1, 8)]
+    np.testing.assert_allclose(s["p_D_T"][idx], BEFORE_P_D_T[scenario], rtol=0, atol=1e-6)
+    # the profile keys at their base values take the very same path, bit for bit
+    explicit = simulate(cfg(scenario, overrides=["turbulence.scope='hose_and_drogue'", "turbulence.filter='dryden'",
+                                                 "fins.force_scale=1.0"]), control=False)
+    assert explicit["trajectory_digest"] == base["trajectory_digest"]
 
 
 def test_validate_command_and_fin_layer_figure(tmp_path):

@@ -79,20 +79,20 @@ def paper_combined():
     return on, off
 
 
-def test_paper_profile_force_design_halves_the_combined_disturbances(paper_combined):
-    """README (20 seeds): median suppression 60 % (p10-p90 52-68 %), controlled peak 0.26 m
-    (seeds 1-5: 53-64 %)."""
+def test_paper_profile_force_design_takes_most_of_the_combined_disturbances(paper_combined):
+    """README (20 seeds): median suppression 64 % (p10-p90 56-75 %), controlled peak 0.235 m
+    (seeds 1-5: 56-72 %; the exact allocation gave 53-64 %, median 60 %)."""
     on, off = paper_combined
     s = sorted(suppression(a, b) for a, b in zip(on, off))
-    assert s[len(s) // 2] > 0.50
-    assert min(s) > 0.3  # no seed made worse
-    assert sorted(a["peak_deviation_m"]["radial"] for a in on)[len(on) // 2] < 0.3
+    assert s[len(s) // 2] > 0.62
+    assert min(s) > 0.5  # no seed made worse
+    assert sorted(a["peak_deviation_m"]["radial"] for a in on)[len(on) // 2] < 0.25
     assert all(a["failsafe_events"] == 0 for a in on)
 
 
 def test_paper_profile_force_design_holds_the_bow_wave_and_the_wake():
-    """README: bow wave 73 % (0.15 m, inside Rc); wake held within 13 mm (median of 20 seeds, 24 mm
-    for seed 1) on noisy sensors."""
+    """README: bow wave 70 % (0.17 m, inside Rc); wake held within 16 mm (median of 20 seeds) on
+    noisy sensors."""
     bow = load_config(CONFIG_DIR / "scenarios" / "bow_wave.toml", profile="paper")
     on, off = simulate(bow, control=True), simulate(bow, control=False)
     assert suppression(on, off) > 0.68
@@ -101,9 +101,9 @@ def test_paper_profile_force_design_holds_the_bow_wave_and_the_wake():
     assert simulate(wake, control=True)["peak_deviation_m"]["radial"] < 0.03
 
 
-@pytest.mark.xfail(strict=True, reason="paper profile, force design at fins.force_scale = 1: median 60 % on combined, "
-                                       "controlled peak 0.26 m (README); stronger fins do worse with this "
-                                       "design (README, Controller)")
+@pytest.mark.xfail(strict=True, reason="paper profile, force design at fins.force_scale = 1: median 64 % on combined, "
+                                       "controlled peak 0.235 m (README); stronger fins do worse with this "
+                                       "design (README, authority map)")
 def test_paper_goal_in_the_paper_profile(paper_combined):
     on, off = paper_combined
     s = sorted(suppression(a, b) for a, b in zip(on, off))

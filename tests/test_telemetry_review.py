@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from drogue_hil.cli import main as cli_main
-from drogue_hil.metrics import deviation_metrics, trajectory_digest
+from telemetry.metrics import deviation_metrics, trajectory_digest
 from link import records
 from link.signing import SigningKey
 from telemetry import review

@@ -11,6 +11,7 @@ exports ``runs.csv``, writes ``summary.json`` and draws the plots.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import datetime
 import hashlib
 import json
@@ -24,7 +25,7 @@ from pathlib import Path
 from ..output import _clean
 from . import stats
 from .capture import LAST_WINDOW_S
-from .spec import Plan
+from .spec import Plan, toml_value
 from .store import Store
 from .worker import Task, base_row, error_text, execute, release
 
@@ -36,9 +37,47 @@ def config_key(cfg) -> str:
     return hashlib.sha256(repr(cfg).encode()).hexdigest()
 
 
-def tasks_for(plan: Plan, runs, out_dir: Path) -> list[Task]:
+def with_designs(plan: Plan, out_dir: Path, quiet: bool = False) -> tuple[Plan, list[dict]]:
+    """``plan`` with a controller designed for each grid point when the grid changes what a design
+    reads (:func:`drogue_hil.redesign.needs_design`) and neither the grid nor ``--set`` names a
+    gains file: each point's ``design.gains_file`` then points at ``out_dir/gains/gains-<hash>.toml``
+    (made once, reused by a rerun). Returns the plan and one record per designed point."""
+    from ..redesign import gains_for, needs_design
+
+    set_keys = [s.partition("=")[0].strip() for s in plan.sets]
+    if not needs_design(plan.grid_keys) or "design.gains_file" in set_keys:
+        return plan, []
+    configs, overrides, records = [], [], []
+    for i, (cfg, ov) in enumerate(zip(plan.configs, plan.point_overrides)):
+        point = plan.spec.grid_points()[i]
+        if not quiet:
+            print(f"campaign: controller for grid point {point}", file=sys.stderr, flush=True)
+        try:
+            path, check, made = gains_for(cfg, Path(out_dir) / "gains")
+        except Exception as exc:  # the point's runs fail with it; the others go on
+            text = f"designing the controller for grid point {point} failed: {error_text(exc)}"
+            print(f"campaign: {text}", file=sys.stderr, flush=True)
+            configs.append(cfg)
+            overrides.append(tuple(ov))
+            records.append({"point": point, "gains_file": None, "designed_now": False, "nonlinear_check": None,
+                            "error": text})
+            continue
+        if check is not None and not check["passed"]:
+            print(f"campaign: warning: the design for {point} fails the nonlinear wake check (peak "
+                  f"{check['peak_radial_m']:.3f} m > {check['limit_m']} m); its runs measure it anyway",
+                  file=sys.stderr, flush=True)
+        configs.append(dataclasses.replace(cfg, design=dataclasses.replace(cfg.design, gains_file=str(path))))
+        overrides.append(tuple(ov) + (f"design.gains_file={toml_value(str(path))}",))
+        records.append({"point": point, "gains_file": str(path), "designed_now": made,
+                        "nonlinear_check": check})
+    return dataclasses.replace(plan, configs=tuple(configs), point_overrides=tuple(overrides)), records
+
+
+def tasks_for(plan: Plan, runs, out_dir: Path, designs: list[dict] | None = None) -> list[Task]:
     keys = [config_key(c) for c in plan.configs]
+    errors = {i: d.get("error") for i, d in enumerate(designs)} if designs else {}
     return [Task(run_id=r.run_id, point=r.point, params=dict(r.params), seed=r.seed, control=r.control,
+                 setup_error=errors.get(r.point) if r.control else None,
                  mode=plan.spec.mode, cfg=plan.configs[r.point], cfg_key=keys[r.point],
                  scenario=str(plan.scenario_path), profile=plan.profile, overrides=plan.point_overrides[r.point],
                  duration_s=plan.spec.duration_s, out_dir=str(Path(out_dir).resolve() / "runs" / r.run_id))
@@ -140,6 +179,11 @@ def run_campaign(plan: Plan, out_dir: Path, *, workers: int | None = None, sched
     out_dir = Path(out_dir)
     store = Store(out_dir, plan.spec_hash(), plan.normalized(), plan.grid_keys)
     try:
+        plan, designs = with_designs(plan, out_dir, quiet)
+    except BaseException:
+        store.close()
+        raise
+    try:
         finished = store.finished()
         todo = [r for r in plan.runs if r.run_id not in finished or (retry_failed and finished[r.run_id] != "ok")]
         timing = {}
@@ -158,7 +202,7 @@ def run_campaign(plan: Plan, out_dir: Path, *, workers: int | None = None, sched
             if todo and workers == 0 and scheduler is None and client is None:
                 t1 = time.perf_counter()
                 try:
-                    for task in tasks_for(plan, todo, out_dir):
+                    for task in tasks_for(plan, todo, out_dir, designs):
                         commit(execute(task))
                 finally:
                     release()
@@ -169,7 +213,7 @@ def run_campaign(plan: Plan, out_dir: Path, *, workers: int | None = None, sched
                     n_workers = len(c.scheduler_info(n_workers=-1)["workers"])
                     timing["cluster_start_s"] = time.perf_counter() - t1
                     t2 = time.perf_counter()
-                    _run_dask(tasks_for(plan, todo, out_dir), commit, c)
+                    _run_dask(tasks_for(plan, todo, out_dir, designs), commit, c)
                     timing["runs_s"] = time.perf_counter() - t2
         finally:
             bar.close()
@@ -203,6 +247,7 @@ def run_campaign(plan: Plan, out_dir: Path, *, workers: int | None = None, sched
         "database": str(out_dir / "campaign.sqlite"),
         "csv": str(csv_path),
         "groups": stats.groups(rows, points, arms),
+        "designs": designs,
         "finished_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
     }
     if plots and summary["completed"]:

@@ -30,7 +30,72 @@ def draw(out_dir: Path, plan: Plan, rows: list[dict]) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    return [peaks(out_dir / "peaks.png", plan, rows, plt), capture(out_dir / "capture.png", plan, rows, plt)]
+    out = [peaks(out_dir / "peaks.png", plan, rows, plt), capture(out_dir / "capture.png", plan, rows, plt)]
+    if FORCE_KEY in plan.grid_keys and True in plan.spec.control and False in plan.spec.control:
+        out.append(authority(out_dir / "authority.png", plan, rows, plt))
+    return out
+
+
+FORCE_KEY = "fins.force_scale"
+
+
+def disc_force_n(cfg) -> float:
+    """The sum of the two pairs' forces, N: each pair's resultant coefficient at alpha = beta = 0
+    (averaged over its ring angle) times the freestream q S of the flight condition."""
+    from ..assembly import load_fin_table
+    from ..design import pair_force_coefficients
+    from ..flight import flight_condition
+
+    q = flight_condition(cfg).dynamic_pressure_pa
+    return float(sum(pair_force_coefficients(load_fin_table(cfg))) * q * cfg.drogue.reference_area_m2)
+
+
+def authority(path: Path, plan: Plan, rows: list[dict], plt) -> Path:
+    """The authority map: median suppression (p10-p90 bars) and the controlled capture rate
+    against the fins' force (N), one line per combination of the other grid keys."""
+    points = plan.spec.grid_points()
+    groups = stats.groups(rows, points, list(plan.spec.control))
+    others = [k for k in plan.grid_keys if k != FORCE_KEY]
+    short = _short_keys(plan.grid_keys)
+    force = {i: disc_force_n(c) for i, c in enumerate(plan.configs)}
+    lines: dict[tuple, list] = {}
+    for g in groups:
+        p = g["params"]
+        if not p["control"]:
+            continue
+        i = next(j for j, pt in enumerate(points) if all(pt[k] == p[k] for k in pt))
+        lines.setdefault(tuple(p[k] for k in others), []).append((force[i], g))
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10.0, 4.0))
+    for n, (key, entries) in enumerate(sorted(lines.items(), key=lambda kv: str(kv[0]))):
+        entries.sort(key=lambda e: e[0])
+        label = ", ".join(f"{short[k]}={v}" for k, v in zip(others, key)) or "all"
+        ok = [(f, g) for f, g in entries if g.get("suppression")]
+        if ok:
+            f = np.array([e[0] for e in ok])
+            med = np.array([100 * e[1]["suppression"]["median"] for e in ok])
+            lo = np.array([100 * e[1]["suppression"]["p10"] for e in ok])
+            hi = np.array([100 * e[1]["suppression"]["p90"] for e in ok])
+            a1.errorbar(f, med, yerr=[med - lo, hi - med], fmt="o-", color=f"C{n}", capsize=3, label=label)
+            a2.plot(f, [100 * e[1]["capture_rate"] for e in ok], "o-", color=f"C{n}", label=label)
+        for f_failed, g in entries:
+            if not g.get("suppression"):
+                a1.axvline(f_failed, color=f"C{n}", ls=":", lw=1)
+    a1.axhline(0.0, color="k", lw=0.8)
+    a1.set_xlabel("fin force, sum of both pairs (N)")
+    a1.set_ylabel("suppression of the peak radial deviation (%)")
+    a1.set_title("median, p10-p90 (dotted: no controller for that force)", fontsize=9)
+    a2.set_xlabel("fin force, sum of both pairs (N)")
+    a2.set_ylabel("capture rate with control (%)")
+    a2.set_ylim(-5, 105)
+    for a in (a1, a2):
+        a.grid(True, alpha=0.3)
+    a1.legend(fontsize=8)
+    fig.suptitle(f"{plan.spec.name}: authority map ({plan.profile} profile, {plan.configs[0].meta.name}, "
+                 f"seeds {plan.spec.seeds[0]}-{plan.spec.seeds[1]})", fontsize=10)
+    fig.tight_layout(rect=(0, 0, 1, 0.93))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def peaks(path: Path, plan: Plan, rows: list[dict], plt) -> Path:

@@ -53,6 +53,7 @@ class Task:
     overrides: tuple[str, ...] = ()
     duration_s: float | None = None
     out_dir: str | None = None  #: lockstep: the launcher's output folder
+    setup_error: str | None = None  #: the grid point's controller could not be designed: the run fails with this
 
 
 def prepared_for(task: Task):
@@ -153,6 +154,8 @@ def execute(task: Task) -> dict:
     t0 = time.perf_counter()
     row = base_row(task)
     try:
+        if task.setup_error is not None:
+            raise RuntimeError(task.setup_error)
         r, cap = (_simulate if task.mode == "simulate" else _lockstep)(task)
         row.update(metrics_row(r, cap), status="ok", wall_s=r["wall_s"])
     except Exception as exc:  # a run that raises is a result too

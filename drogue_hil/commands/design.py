@@ -9,7 +9,8 @@ import sys
 
 import numpy as np
 
-from ..design import design, write_gains
+from ..config import config_relative
+from ..redesign import NONLINEAR_CHECK_LIMIT_M, NONLINEAR_CHECK_S, nonlinear_check  # noqa: F401 (re-exported)
 from ._process_args import add_config_args, scenario_config
 
 
@@ -37,32 +38,13 @@ def run(args) -> dict:
         if not args.quiet:
             print(f"design: {msg}", file=sys.stderr, flush=True)
 
-    import dataclasses
-    import os
-    from pathlib import Path
+    from ..redesign import NonlinearCheckFailed, design_to_file
 
-    from ..config import config_relative
-
-    r = design(cfg, progress=progress)
-    final = config_relative(cfg.design.gains_file)
-    candidate = final.with_name(final.stem + ".candidate.toml")
-    cand_cfg = dataclasses.replace(cfg, design=dataclasses.replace(cfg.design, gains_file=str(candidate)))
-    write_gains(r, cand_cfg)
-    check = None
     try:
-        if not args.skip_nonlinear_check:
-            progress(f"nonlinear check: {NONLINEAR_CHECK_S:g} s in the tanker wake")
-            check = nonlinear_check(cand_cfg)
-            if not check["passed"]:
-                raise RuntimeError(
-                    f"the gains pass the linear checks but not the nonlinear plant: in the tanker wake alone, "
-                    f"with the scenario's sensors, the controlled drogue moves {check['peak_radial_m']:.3f} m (limit "
-                    f"{check['limit_m']} m; fins up to {check['fin_max_deg']:.0f} deg from trim). Nothing written; "
-                    f"soften the weights (design.q_position, design.r_input)")
-        os.replace(candidate, final)
-    finally:
-        Path(candidate).unlink(missing_ok=True)
-    path = final
+        r, check = design_to_file(cfg, check=not args.skip_nonlinear_check, progress=progress)
+    except NonlinearCheckFailed as exc:
+        raise RuntimeError(str(exc)) from None
+    path = config_relative(cfg.design.gains_file)
     eig = r.closed_loop_eigenvalues
     return {
         "scenario": cfg.meta.name,
@@ -84,36 +66,6 @@ def run(args) -> dict:
                   if cfg.design.input == "force" else
                   "state (m, m, m/s, m/s, rad, rad, rad/s, rad/s), input rad; Q, R as the paper prints them, in these units"),
     }
-
-
-NONLINEAR_CHECK_S = 5.0
-NONLINEAR_CHECK_LIMIT_M = 0.05
-
-
-def nonlinear_check(cfg) -> dict:
-    """The new gains on the nonlinear plant: hold the wake equilibrium on the scenario's sensors.
-
-    The linear checks (full-order radius, margins) cannot see saturation, the servo rate limit
-    or what sensor noise does through them; a loop that drifts off its own trim with no
-    disturbance but the noise is refused (seen: a design for three times the fin force passed
-    the linear checks and held 0.3 mm with ideal sensors, but wandered 0.65 m on noisy ones).
-    """
-    import dataclasses
-
-    from flight_controller.law import angle_diff
-
-    from ..simulation import simulate
-
-    c = dataclasses.replace(
-        cfg, bow_wave=dataclasses.replace(cfg.bow_wave, enabled=False),
-        turbulence=dataclasses.replace(cfg.turbulence, enabled=False),
-        scenario=dataclasses.replace(cfg.scenario, settling_s=0.0))
-    run = simulate(c, duration_s=NONLINEAR_CHECK_S)
-    s = run["_series"]
-    du = np.abs(angle_diff(s["cmd_rad"], s["cmd_rad"][0]))
-    peak = run["peak_deviation_m"]["radial"]
-    return {"duration_s": NONLINEAR_CHECK_S, "peak_radial_m": peak, "limit_m": NONLINEAR_CHECK_LIMIT_M,
-            "fin_max_deg": float(np.degrees(du.max())), "passed": bool(peak <= NONLINEAR_CHECK_LIMIT_M)}
 
 
 def human(r: dict) -> str:

@@ -12,7 +12,14 @@ import numpy as np
 from plant.atmosphere import FT_TO_M, KT_TO_MPS
 from plant.equilibrium import Equilibrium, solve_equilibrium
 
-from ..assembly import environment_from_config, flight_condition, model_from_config
+from ..assembly import (
+    build_environment,
+    environment_from_config,
+    fin_function,
+    load_fin_table,
+    model_from_config,
+    trim_angles,
+)
 from ..config import (
     Config,
     Flight,
@@ -21,6 +28,7 @@ from ..config import (
     resolve_config_path,
     resolve_scenario_path,
 )
+from ..flight import flight_condition
 from ..output import Progress
 from ..schema import checked
 
@@ -141,17 +149,12 @@ def run(args) -> dict:
 
 def run_scenario(args) -> dict:
     """Static bow-wave displacement (paper section 2.7, Fig. 8)."""
-
-    from ..simulation import build_environment
-
     cfg = load_config(resolve_scenario_path(args.scenario))
     cfg = dataclasses.replace(cfg, turbulence=dataclasses.replace(cfg.turbulence, enabled=False))
     fc = flight_condition(cfg)
     model = model_from_config(cfg, fc)
     fins = None
     if cfg.drogue.aero_model == "coefficients":  # the strake-fin drogue, fins at the design trim
-        from ..design import fin_function, load_fin_table, trim_angles
-
         lookup, u0 = fin_function(load_fin_table(cfg)), trim_angles(cfg)
 
         def fins(a, b):

@@ -85,9 +85,18 @@ def servo_step(angle_rad, cmd_rad, dt_s, tau_s, rate_max_rad_s, quant_rad, out_a
     out_angle : (2,) new shaft angles in [0, 2 pi), rad (may alias ``angle_rad``).
     out_measured : (2,) encoder readings in [0, 2 pi), rad.
     """
+    servo_step_rings(angle_rad, cmd_rad, dt_s, tau_s, rate_max_rad_s, rate_max_rad_s, quant_rad,
+                     out_angle, out_measured)
+
+
+@kernel
+def servo_step_rings(angle_rad, cmd_rad, dt_s, tau_s, rate_fwd_rad_s, rate_aft_rad_s, quant_rad, out_angle,
+                     out_measured):
+    """:func:`servo_step` with a rate limit of each shaft's own, rad/s (>= 0; 0 holds the shaft where
+    it is: an injected stuck ring, :mod:`plant.faults`)."""
     gain = 1.0 if tau_s <= 0.0 else 1.0 - math.exp(-dt_s / tau_s)
-    max_step = rate_max_rad_s * dt_s
     for i in range(2):
+        max_step = (rate_fwd_rad_s if i == 0 else rate_aft_rad_s) * dt_s
         e = _wrap_2pi(cmd_rad[i] - angle_rad[i] + math.pi) - math.pi
         step = e * gain
         if step > max_step:

@@ -81,16 +81,19 @@ class ImuChannel(Channel):
         self.cfg[k.GYR_LIMIT] = k.saturation_limit(p.gyro_range_dps * DEG, p.gyro_lsb_radps)
         self.noise = _Normals(rng, k.IMU_NORMALS)
         self.out = np.empty(6)
+        self.no_extra = np.zeros(6)
+        self.fault = None  #: an injected fault (plant.faults.ImuFault), set by the suite
 
     def measure(self, t_ns: int, truth) -> ImuSample:
+        extra = self.no_extra if self.fault is None else self.fault.offset(t_ns)
         k.imu_measure(truth.q_TB, truth.w_B, truth.a_D_T, truth.g_mps2, self.noise.z, self.noise.next_row(),
-                      self.cfg, self.bias, self.out)
+                      self.cfg, self.bias, extra, self.out)
         v = tuple(self.out.tolist())
         return from_normal(ImuSample, t_ns=t_ns, f_D=v[:3], omega_D=v[3:])
 
     def warm(self, truth) -> None:
         k.imu_measure(truth.q_TB, truth.w_B, truth.a_D_T, truth.g_mps2, self.noise.z.copy(), 0, self.cfg,
-                      self.bias.copy(), np.empty(6))
+                      self.bias.copy(), self.no_extra, np.empty(6))
 
 
 class AhrsChannel(Channel):
@@ -132,9 +135,18 @@ class DgpsChannel(Channel):
         self.accuracy_m = float(p.sigma_m)
         self.nsats = int(p.nsats)
         self.out = np.empty(3)
+        self.fault = None  #: injected faults (plant.faults.FaultPlan), set by the suite
 
-    def measure(self, t_ns: int, truth) -> DgpsSample:
+    def measure(self, t_ns: int, truth) -> DgpsSample | None:
+        """The sample at ``t_ns``; None in an injected dropout (measured all the same, so the error
+        process and the noise stream go on as without it)."""
         k.dgps_measure(truth.p_D_T, self.p_TA_T, self.noise.z, self.noise.next_row(), self.cfg, self.err, self.out)
+        f = self.fault
+        if f is not None:
+            if f.dgps_dropout is not None and f.dgps_dropout.active(t_ns):
+                return None
+            if f.dgps_jump is not None and f.dgps_jump.active(t_ns):
+                self.out += f.dgps_jump_T_m
         return from_normal(DgpsSample, t_ns=t_ns, p_TD_T=tuple(self.out.tolist()), accuracy_m=self.accuracy_m,
                            nsats=self.nsats)
 

@@ -86,15 +86,23 @@ def specific_force(q_TB, a_T, g, f_B):
 
 
 @kernel
-def imu_measure(q_TB, w_B, a_T, g, z, row, cfg, bias, out):
+def imu_measure(q_TB, w_B, a_T, g, z, row, cfg, bias, extra, out):
     """One IMU sample into ``out`` (6,): specific force (m/s^2) then rates (rad/s), body axes.
 
     ``bias`` (6,) is the bias at this sample; it is advanced by one random-walk step afterwards.
+    ``extra`` (6,) is added before the ADC (injected faults, :mod:`plant.faults`); its zeros add
+    nothing, not even a sign change of a zero.
     """
     specific_force(q_TB, a_T, g, out)
     for i in range(3):
-        out[i] = adc(out[i] + bias[i] + cfg[ACC_SIGMA] * z[row, i], cfg[ACC_LSB], cfg[ACC_LIMIT])
-        out[3 + i] = adc(w_B[i] + bias[3 + i] + cfg[GYR_SIGMA] * z[row, 3 + i], cfg[GYR_LSB], cfg[GYR_LIMIT])
+        f = out[i] + bias[i] + cfg[ACC_SIGMA] * z[row, i]
+        w = w_B[i] + bias[3 + i] + cfg[GYR_SIGMA] * z[row, 3 + i]
+        if extra[i] != 0.0:
+            f += extra[i]
+        if extra[3 + i] != 0.0:
+            w += extra[3 + i]
+        out[i] = adc(f, cfg[ACC_LSB], cfg[ACC_LIMIT])
+        out[3 + i] = adc(w, cfg[GYR_LSB], cfg[GYR_LIMIT])
     for i in range(3):
         bias[i] += cfg[ACC_WALK] * z[row, 6 + i]
         bias[3 + i] += cfg[GYR_WALK] * z[row, 9 + i]

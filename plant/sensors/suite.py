@@ -11,6 +11,7 @@ import numpy as np
 
 from link.samples import AttitudeSample, DgpsSample, ImuSample
 
+from ..faults import ImuFault
 from . import kernels
 from .channels import AhrsChannel, Channel, DgpsChannel, ImuChannel
 from .params import G0_MPS2, SensorParams
@@ -137,6 +138,9 @@ class SensorSuite:
     step_ns : int, optional
         The caller's step. When given, every period and latency must be a multiple of it, so each
         sample instant and delivery falls exactly on a step (else ValueError naming the parameter).
+    faults : plant.faults.FaultPlan, optional
+        Injected sensor faults, applied by measurement instant. A noise burst draws from a fourth
+        stream (child 3 of the root seed), so the sensors' own draws are those of a run without it.
 
     Notes
     -----
@@ -146,7 +150,7 @@ class SensorSuite:
     and measured on the truth given to that step (a timing error of under one step).
     """
 
-    def __init__(self, params: SensorParams, seed, *, t0_ns: int = 0, step_ns: int | None = None):
+    def __init__(self, params: SensorParams, seed, *, t0_ns: int = 0, step_ns: int | None = None, faults=None):
         if not isinstance(params, SensorParams):
             raise TypeError(f"params must be SensorParams, got {type(params).__name__}")
         self.params = params
@@ -161,6 +165,11 @@ class SensorSuite:
         self.imu = ImuChannel(params.imu, rng_imu, t0_ns) if params.imu.enabled else None
         self.ahrs = AhrsChannel(params.ahrs, rng_ahrs, t0_ns) if params.ahrs.enabled else None
         self.dgps = DgpsChannel(params.dgps, rng_dgps, t0_ns) if params.dgps.enabled else None
+        if faults is not None and faults.affects_sensors:
+            if self.imu is not None and (faults.imu_bias is not None or faults.gyro_noise is not None):
+                self.imu.fault = ImuFault(faults, np.random.Generator(np.random.PCG64(root.spawn(1)[0])))
+            if self.dgps is not None:
+                self.dgps.fault = faults
         self._channels: tuple[Channel, ...] = tuple(c for c in (self.imu, self.ahrs, self.dgps) if c is not None)
         self._latency_ns = {c.sample_type: c.latency_ns for c in self._channels}
         if step_ns is not None:
@@ -222,7 +231,9 @@ class SensorSuite:
             if not isinstance(truth, SensorTruth):
                 raise TypeError(f"truth must be a SensorTruth, got {type(truth).__name__}")
             while ch.next_ns <= t_ns:
-                heapq.heappush(pending, (ch.next_ns + ch.latency_ns, ch.next_ns, index, ch.measure(ch.next_ns, truth)))
+                sample = ch.measure(ch.next_ns, truth)
+                if sample is not None:  # None: lost to an injected dropout
+                    heapq.heappush(pending, (ch.next_ns + ch.latency_ns, ch.next_ns, index, sample))
                 ch.next_ns += ch.period_ns
         out = []
         while pending and pending[0][0] <= t_ns:

@@ -1,4 +1,8 @@
-"""Run metrics (docs/design.md, Run summary JSON): deviation of the drogue from its reference, capture check, digest."""
+"""Run metrics (docs/design.md, Run summary JSON): deviation of the drogue from its reference, capture check, digest.
+
+The plant side computes them for a run's summary (:class:`drogue_hil.plant_side.PlantSide`), the
+review recomputes them from a recording (:mod:`telemetry.review`): one definition for both.
+"""
 
 from __future__ import annotations
 
