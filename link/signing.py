@@ -16,12 +16,18 @@ Key sources
 * a fresh random key per run: :func:`generate_key` (the launcher hands it to its children through
   the environment variable).
 
+Whatever the source, that key is the run's *secret*: each process signs and verifies with the
+key derived from it for the run (:meth:`SigningKey.for_run`, HKDF-SHA256 with the run's key
+prefix), so frames captured in one run are refused in every other.
+
 pymavlink behaviour worth knowing (measured, see docs/physics.md): a receiver *without* a key accepts
 signed frames without checking them, so the command receiver must always be given the key.
 """
 
 from __future__ import annotations
 
+import hashlib
+import hmac
 import os
 import secrets
 import stat
@@ -39,6 +45,23 @@ SIGNING_EPOCH_UNIX_S = 1_420_070_400
 #: A new stream is accepted if its timestamp is at most this far behind the receiver's (pymavlink's
 #: rule, in 10 us units): 60 s.
 NEW_STREAM_WINDOW = 6000 * 1000
+
+
+#: HKDF salt of the per-run link keys (:meth:`SigningKey.for_run`)
+RUN_KEY_SALT = b"drogue-hil link key v1"
+
+
+def hkdf_sha256(ikm: bytes, salt: bytes, info: bytes, length: int) -> bytes:
+    """HKDF (RFC 5869) with HMAC-SHA256: extract ``PRK = HMAC(salt, ikm)``, then expand
+    ``T(i) = HMAC(PRK, T(i-1) | info | i)`` to ``length`` bytes (at most 255 * 32)."""
+    if not 0 < length <= 255 * 32:
+        raise ValueError(f"HKDF-SHA256 gives 1 to {255 * 32} bytes, asked for {length}")
+    prk = hmac.new(salt or bytes(32), ikm, hashlib.sha256).digest()
+    out, block = b"", b""
+    for i in range(1, -(-length // 32) + 1):
+        block = hmac.new(prk, block + info + bytes([i]), hashlib.sha256).digest()
+        out += block
+    return out[:length]
 
 
 class SigningKeyError(ValueError):
@@ -136,6 +159,18 @@ class SigningKey:
     def hex(self) -> str:
         """The key as 64 hex digits (for passing to a child process)."""
         return self.secret.hex()
+
+    def for_run(self, run_prefix: str) -> SigningKey:
+        """The link key of one run: HKDF-SHA256 (RFC 5869) of this secret, salt
+        :data:`RUN_KEY_SALT`, info the run's key prefix (``<key_root>/<run id>``), 32 bytes.
+
+        Every process of a run derives it from the same secret and the prefix it is given, so
+        the workflow stays one secret and one prefix; a frame signed in another run (another
+        prefix) never verifies, whatever secret both runs share.
+        """
+        if not isinstance(run_prefix, str) or not run_prefix:
+            raise SigningKeyError(f"a run's key needs its key prefix, got {run_prefix!r}")
+        return SigningKey(hkdf_sha256(self.secret, RUN_KEY_SALT, run_prefix.encode(), KEY_LEN))
 
     def write(self, path: str | os.PathLike) -> Path:
         """Write the key as hex to a new file readable by the owner only (mode 0600)."""

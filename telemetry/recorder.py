@@ -626,7 +626,7 @@ def main(argv: list[str] | None = None) -> int:
     key = None
     if os.environ.get(args.key_env):
         try:
-            key = SigningKey.from_env(args.key_env)
+            key = SigningKey.from_env(args.key_env).for_run(args.prefix)  # the run's key, as the plant's
         except SigningKeyError as e:
             return fail(str(e))
     try:

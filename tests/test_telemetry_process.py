@@ -71,7 +71,7 @@ def test_recorder_process_records_a_run_and_stops_on_sigterm(tmp_path):
     key = SigningKey.generate()
     keys = Keys.for_run(new_run_id())
     endpoint = free_tcp_endpoint()
-    traffic = make_traffic(0.3, key=key, poweroff=False)
+    traffic = make_traffic(0.3, key=key.for_run(keys.prefix), poweroff=False)  # the run's key; the recorder gets the secret
     with session("peer", listen=[endpoint]) as s:
         proc = _start(tmp_path, keys.prefix, endpoint, key)
         try:
@@ -100,7 +100,7 @@ def test_recorder_process_stops_by_itself_after_plant_poweroff(tmp_path):
     key = SigningKey.generate()
     keys = Keys.for_run(new_run_id())
     endpoint = free_tcp_endpoint()
-    traffic = make_traffic(0.3, key=key, poweroff=True)
+    traffic = make_traffic(0.3, key=key.for_run(keys.prefix), poweroff=True)
     with session("peer", listen=[endpoint]) as s:
         proc = _start(tmp_path, keys.prefix, endpoint, key)
         try:

@@ -69,13 +69,16 @@ def scenario_config(args) -> Config:
 
 
 def process_link(args, cfg: Config):
-    """``(signing key, up profile, down profile, keys)`` of a plant or controller process."""
+    """``(signing key, up profile, down profile, keys)`` of a plant or controller process; the key is
+    the run's (:meth:`link.signing.SigningKey.for_run` of the configured secret and the prefix)."""
     from link.keys import Keys
 
     from ..linkconfig import run_profiles, signing_key
 
     up, down = run_profiles(cfg, args.link_profile, args.latency_ms, args.jitter_ms, args.loss)
-    return signing_key(cfg), up, down, Keys(args.prefix or f"{cfg.link.key_root}/bench")
+    keys = Keys(args.prefix or f"{cfg.link.key_root}/bench")
+    # the run's own key: a frame signed under another prefix never verifies here
+    return signing_key(cfg).for_run(keys.prefix), up, down, keys
 
 
 def write_report(path: Path | None, report: dict) -> None:
