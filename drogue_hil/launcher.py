@@ -370,8 +370,13 @@ class Launcher:
                            "controller_entries": ctrl.get("failsafe_events", 0),
                            "controller_modes": ctrl.get("controller_modes")}
         out["rejected_commands"] = plant.get("rejected_commands", 0)
-        out["rejected_sensor_frames"] = (ctrl.get("rejected_frames", 0) + ctrl.get("implausible_timestamp", 0)
-                                         if ctrl else None)
+        # every frame from the plant the controller dropped (sensor frames, step markers, heartbeats:
+        # all signed), by reason; a controller report without the breakdown counts its sensor frames
+        rejected = ctrl.get("rejected")
+        out["rejected_sensor_frames"] = (None if not ctrl else sum(rejected.values()) if rejected is not None
+                                         else ctrl.get("rejected_frames", 0) + ctrl.get("implausible_timestamp", 0))
+        out["rejected"] = rejected
+        out["rejected_controller_heartbeats"] = plant.get("rejected_heartbeats", 0)
         out["malformed_frames"] = {"commands": plant.get("malformed_commands", 0),
                                    "sensors": ctrl.get("rejected_frames", 0)}
         out["timing"] = {

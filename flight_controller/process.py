@@ -2,6 +2,9 @@
 
 Embedded-style: a fixed loop that reads the newest sensor frames, runs the law and sends one
 signed fin command per tick. It knows the plant only through these messages and its gains file.
+Every frame from the plant (sensor frames, step markers, heartbeats) must be signed with the run's
+key; unsigned, wrong-key, replayed and malformed frames are dropped and counted by reason
+(``rejected`` in the report). Its own heartbeats are signed too.
 
 * ``lockstep``: tick when the plant's step marker has arrived together with every sensor frame
   the marker counts; the command carries the step's instant.
@@ -29,8 +32,8 @@ from link import records
 from link.clock import Pacer, freeze_setup, gc_quiet, percentiles_ms, realtime_scheduling, thread_scheduling
 from link.impairments import NONE, LinkProfile
 from link.keys import Keys
-from link.messages import Decoder, Encoder, Stream
-from link.samples import CONTROLLER, AttitudeSample, Heartbeat, ImuSample, State
+from link.messages import DecodeStats, Decoder, Encoder, Stream
+from link.samples import CONTROLLER, PLANT, AttitudeSample, Heartbeat, ImuSample, State
 from link.signing import SigningKey
 from link.transport import ImpairedPublisher, Publisher, Subscriber, by_msg_id, frame_msg_id, split_frames
 
@@ -86,14 +89,15 @@ class ControllerProcess:
         self.sub_hb = Subscriber(session, keys.heartbeat("plant"), fifo=1000)
         self.sub_info = Subscriber(session, keys.telemetry("run_info"), ring=1)
         self.keys = keys
-        self.decoders = {keys.of(s.value): Decoder(s) for s in _SENSOR_STREAMS}
-        self.dec_step = Decoder(Stream.STEP)
+        # everything from the plant must be signed with the run's key (link.messages: signing)
+        self.decoders = {keys.of(s.value): Decoder(s, key=signing_key) for s in _SENSOR_STREAMS}
+        self.dec_step = Decoder(Stream.STEP, key=signing_key)
         # the key each frame of a lockstep payload would have travelled on alone
         self._key_of_msg = by_msg_id({s: keys.of(s.value) for s in _SENSOR_STREAMS})
         self._step_msg = next(iter(by_msg_id({Stream.STEP: None})))
         # liveness, not data: a repeated stamp (the POWEROFF beat right after the last periodic one)
         # must still count
-        self.dec_hb = Decoder(Stream.HEARTBEAT, drop_stale=False)
+        self.dec_hb = Decoder(Stream.HEARTBEAT, key=signing_key, senders=[PLANT.address], drop_stale=False)
         self.frames_received = 0
         self.sensor_latency_ns: list[int] = []
         self.sensor_to_command_ns: list[int] = []
@@ -133,9 +137,15 @@ class ControllerProcess:
     # input -------------------------------------------------------------------------------------
     def _ingest(self, key: str, payload: bytes, receive_ns: int) -> None:
         """One sensor frame as received on ``key`` (in lockstep: the key it stands for)."""
-        self.frames_received += 1
         dec = self.decoders.get(key)
-        sample = dec.decode(payload) if dec is not None else None
+        if dec is None:
+            self.frames_received += 1
+            return
+        security = dec.stats.rejected_security
+        sample = dec.decode(payload)
+        if dec.stats.rejected_security != security:
+            return  # not the plant's (forged, replayed): counted by reason, and not as received
+        self.frames_received += 1
         if sample is None:
             return
         if self._epoch is None:  # standalone realtime controller: first sample fixes the epoch
@@ -242,6 +252,7 @@ class ControllerProcess:
         # (plant.process.PlantProcess._commands_after_end)
         self.pub_cmd.stop()
         self.heartbeat(self._last_tick_ns, State.POWEROFF)
+        self._plant_heartbeats()  # what came since the last look, so every frame received is counted
         return self.report(time.perf_counter() - t0)
 
     def _lost(self, t_ns: int, what: str) -> None:
@@ -340,6 +351,15 @@ class ControllerProcess:
             self._send(now, imu[0] if imu is not None else None, lateness)
 
     # report --------------------------------------------------------------------------------------
+    def _rejected_by_reason(self) -> dict[str, int]:
+        """Frames from the plant dropped: the security reasons of :class:`link.messages.DecodeStats`
+        one by one, ``implausible_timestamp`` (decoded, stamped too far ahead) and ``malformed``."""
+        stats = [d.stats for d in self.decoders.values()] + [self.dec_step.stats, self.dec_hb.stats]
+        out = {r: sum(getattr(s, r) for s in stats) for r in DecodeStats.SECURITY}
+        out["implausible_timestamp"] = self.side.latch.rejected_future
+        out["malformed"] = sum(s.malformed for s in stats)
+        return out
+
     def report(self, wall_s: float) -> dict:
         dec = {k.rsplit("/", 1)[-1]: d.stats for k, d in self.decoders.items()}
         return {
@@ -357,6 +377,11 @@ class ControllerProcess:
             # decoded, but stamped implausibly far ahead of the controller's clock: dropped
             "implausible_timestamp": self.side.latch.rejected_future,
             "lost_frames": {k: s.lost for k, s in dec.items()},
+            # every frame from the plant (sensor frames, step markers, heartbeats) dropped, by reason
+            "rejected": self._rejected_by_reason(),
+            "rejected_by_stream": {**{k: s.malformed + s.rejected_security for k, s in dec.items()},
+                                   "step": self.dec_step.stats.malformed + self.dec_step.stats.rejected_security,
+                                   "heartbeat": self.dec_hb.stats.malformed + self.dec_hb.stats.rejected_security},
             "sensor_latency_ms": percentiles_ms(self.sensor_latency_ns),
             "sensor_to_command_ms": percentiles_ms(self.sensor_to_command_ns),
             # median: the first ticks of a fresh process include loading the compiled law

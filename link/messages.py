@@ -65,6 +65,13 @@ make the command invalid.
 Addresses: plant 1/1, controller 1/191, recorder 1/155 (:mod:`link.samples`). The decoder accepts
 each stream only from its sender (sensors and truth from the plant, commands from the controller,
 heartbeats from any known component).
+
+Signing: an :class:`Encoder` given the run's key signs every frame it packs, each stream on its own
+MAVLink link id (:data:`LINK_IDS`), so that every stream of a sender has its own replay state
+(MAVLink keeps it per (link id, system, component)) and its own strictly increasing timestamps.
+A :class:`Decoder` given the key admits only frames signed with it; fin commands must be signed.
+A signed stream cannot be reordered: a frame older than the last accepted one of its stream is
+``replayed`` (a wall-time link that reorders or duplicates frames shows them there).
 """
 
 from __future__ import annotations
@@ -89,7 +96,7 @@ __all__ = [
     "Stream", "Encoder", "Decoder", "DecodeStats", "FrameInfo", "quantize", "quantize_reference", "stream_of",
     "ImuSample", "AttitudeSample", "DgpsSample", "FinCommand", "TruthSample", "Heartbeat", "StepMarker",
     "FinMode", "State", "Component", "PLANT", "CONTROLLER", "COMPONENTS",
-    "G0_MPS2", "IMU_FIELDS_UPDATED", "FIN_MODE_FLAGS",
+    "G0_MPS2", "IMU_FIELDS_UPDATED", "FIN_MODE_FLAGS", "LINK_IDS",
 ]
 
 G0_MPS2 = 9.80665  # standard gravity: 1 mG = G0_MPS2 / 1000 m/s^2
@@ -119,6 +126,15 @@ class Stream(enum.Enum):
     HEARTBEAT = "heartbeat"
     TRUTH = "truth"
     STEP = "step"
+
+
+#: MAVLink signing link id of each stream, the one definition. 0 is the controller's command link
+#: (as before sensor frames were signed); the plant's streams and both components' heartbeats each
+#: have their own, so no two streams of a sender share replay state.
+LINK_IDS: dict[Stream, int] = {
+    Stream.FINS: 0, Stream.HEARTBEAT: 1, Stream.IMU: 2, Stream.ATTITUDE: 3, Stream.DGPS: 4,
+    Stream.STEP: 5, Stream.TRUTH: 6,
+}
 
 
 class _Invalid(Exception):
@@ -360,14 +376,17 @@ class Encoder:
     component : Component
         The sender; its address goes into every frame.
     key : SigningKey, optional
-        Required to encode :class:`FinCommand` (the only signed stream).
-    link_id : int
-        MAVLink signing link id, 0..255.
+        When given, every frame is signed with it. Required to encode :class:`FinCommand` (the
+        stream that must be signed).
+    link_id : int, optional
+        MAVLink signing link id (0..255) for every stream of this encoder; default: the stream's
+        own, :data:`LINK_IDS`.
     signing_timestamp : int, optional
-        First signing timestamp (10 us units since 2015-01-01); default: the wall clock.
+        First signing timestamp of each stream (10 us units since 2015-01-01); default: the wall
+        clock when the stream's first frame is packed.
     """
 
-    def __init__(self, component: Component, *, key: SigningKey | None = None, link_id: int = 0,
+    def __init__(self, component: Component, *, key: SigningKey | None = None, link_id: int | None = None,
                  signing_timestamp: int | None = None):
         self.component = component
         self._key = key
@@ -381,8 +400,9 @@ class Encoder:
             if codec.signed and self._key is None:
                 raise ValueError(f"{codec.stream.name} frames are signed: give the Encoder a SigningKey")
             m = mav.MAVLink(None, srcSystem=self.component.system_id, srcComponent=self.component.component_id)
-            if codec.signed:
-                configure_sender(m, self._key, link_id=self._link_id, timestamp=self._signing_timestamp)
+            if self._key is not None:
+                link_id = LINK_IDS[codec.stream] if self._link_id is None else self._link_id
+                configure_sender(m, self._key, link_id=link_id, timestamp=self._signing_timestamp)
             self._mavs[codec.stream] = m
         return m
 

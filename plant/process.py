@@ -13,8 +13,10 @@ It owns the Zenoh listen endpoint of the run. Each mode is one loop around the s
 Fail-safe: the plant side's watchdog drives the fins to trim (or holds them) when no valid command
 has arrived for ``plant_command_timeout_s``. When the controller stops answering (lockstep: no
 command within ``peer_timeout_s``; realtime: no heartbeat), the plant flies on in fail-safe to the
-end of the scenario and reports it. Commands must be signed with the run's key; unsigned,
-wrong-key, replayed and malformed frames are counted and dropped.
+end of the scenario and reports it. Every frame the plant sends (sensor frames, step markers,
+heartbeats, truth) is signed with the run's key, each stream on its own MAVLink link id
+(:data:`link.messages.LINK_IDS`). Commands and the controller's heartbeats must be signed with it;
+unsigned, wrong-key, replayed and malformed frames are counted and dropped.
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ from link.clock import Pacer, freeze_setup, gc_quiet, percentiles_ms, realtime_s
 from link.impairments import NONE, LinkProfile
 from link.keys import Keys
 from link.messages import Decoder, Encoder, Stream, stream_of
-from link.samples import PLANT, FinCommand, Heartbeat, State, StepMarker
+from link.samples import CONTROLLER, PLANT, FinCommand, Heartbeat, State, StepMarker
 from link.signing import SigningKey
 from link.transport import ImpairedPublisher, Publisher, Subscriber, join_frames
 
@@ -108,7 +110,8 @@ class PlantProcess:
         self.gcs = gcs  # link.gcs.GcsStream or None: a ground station's copy of the truth (output only)
         self.keys = keys
         self.opt = options
-        self.enc = Encoder(PLANT)
+        # every frame the plant sends is signed, each stream on its own link id (link.messages.LINK_IDS)
+        self.enc = Encoder(PLANT, key=signing_key)
         realtime = options.mode == "realtime"
         # Control traffic (sensor frames, commands) is never dropped by Zenoh: lockstep counts every
         # frame of a step, and realtime losses must be the injected ones only. A full queue means
@@ -142,7 +145,7 @@ class PlantProcess:
         self.dec_cmd = Decoder(Stream.FINS, key=signing_key)
         # liveness, not data: a repeated stamp (the POWEROFF beat right after the last periodic one)
         # must still count
-        self.dec_hb = Decoder(Stream.HEARTBEAT, drop_stale=False)
+        self.dec_hb = Decoder(Stream.HEARTBEAT, key=signing_key, senders=[CONTROLLER.address], drop_stale=False)
         self.frames_sent = 0
         self.records_sent = 0
         self.controller_alive = True
@@ -439,6 +442,9 @@ class PlantProcess:
             "decoder": self.dec_cmd.stats.as_dict(),
             "rejected_commands": self.dec_cmd.stats.rejected_security,
             "malformed_commands": self.dec_cmd.stats.malformed,
+            "heartbeat_decoder": self.dec_hb.stats.as_dict(),
+            # controller heartbeats dropped: unsigned, wrong key, replayed, wrong sender, malformed
+            "rejected_heartbeats": self.dec_hb.stats.rejected_security + self.dec_hb.stats.malformed,
             "events_sent": self.events_sent,
             "pid": os.getpid(),
             "_per_command": {"t_ns": self.applied_t_ns, "applied_after_ns": self.applied_after_ns},

@@ -13,10 +13,12 @@ What is decoded how:
 
 * MAVLink keys (``sensors/*``, ``truth/state``, ``cmd/fins``, ``heartbeat/<c>``, ``sync/step``;
   a ``sync/lockstep`` payload is taken apart and each frame filed under the key it stands for):
-  :class:`link.messages.Decoder`, one per key; the fin commands are checked against the run's
-  signing key. Nothing is dropped as stale: the recorder logs what arrived, duplicates included
-  (counted in the decoder's statistics). Rejected frames are counted per reason and reported as
-  one warning per key and flush in ``events``.
+  :class:`link.messages.Decoder`, one per key; given the run's signing key, every frame (all are
+  signed) is checked against it, and unsigned, wrong-key and replayed ones are rejected and
+  counted by reason (``rejected_security`` in the stats). Nothing is dropped as stale: the recorder
+  logs what arrived (counted in the decoder's statistics), except that a signed frame repeated or
+  older than its stream's last fails the signature's replay check. Rejected frames are counted
+  per reason and reported as one warning per key and flush in ``events``.
 * ``telemetry/*``: :func:`link.records.decode`; a record's *kind* decides where it goes. The plant
   records' fin command and angle also go, in degrees and unwrapped, to ``fins/*``
   (:mod:`telemetry.angles`).
@@ -150,8 +152,9 @@ class Recorder:
     tlog_path : str or path-like, optional
         MAVLink log to create; None: no ``.tlog``.
     key : SigningKey, optional
-        The run's signing key, to check and decode the fin commands. Without it the fin frames are
-        counted and written to the ``.tlog`` but not decoded (said once in ``events``).
+        The run's signing key: every MAVLink frame must carry a valid signature under it. Without it
+        the fin frames are counted and written to the ``.tlog`` but not decoded (said once in
+        ``events``), and the other frames are decoded unchecked.
     recording_id : str, optional
         Rerun recording id (e.g. the run's key prefix); default: a random one.
     wall_offset_ns : int, optional
@@ -261,8 +264,7 @@ class Recorder:
             return
         dec = self._decoders.get(key)
         if dec is None:
-            dec = self._decoders[key] = Decoder(stream, key=self._key if stream is Stream.FINS else None,
-                                                drop_stale=False)
+            dec = self._decoders[key] = Decoder(stream, key=self._key, drop_stale=False)
         security_before = dec.stats.rejected_security
         sample = dec.decode(payload)
         if sample is None:
@@ -523,6 +525,8 @@ class Recorder:
             "frames": sum(s.frames for s in self.keys.values()),
             "decoded": sum(s.decoded for s in self.keys.values()),
             "rejected": sum(s.rejected for s in self.keys.values()),
+            # MAVLink frames refused by the signature and source checks, by reason, every key
+            "rejected_security": {r: sum(d[r] for d in decoders.values()) for r in DecodeStats.SECURITY},
             "samples_logged": self.samples_logged,
             "flushes": len(self.flush_s),
             "flush_ms": {"mean": float(flush.mean() * 1e3), "max": float(flush.max() * 1e3), "total": busy * 1e3},

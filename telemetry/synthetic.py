@@ -74,7 +74,7 @@ def make_traffic(duration_s: float = 1.0, *, key: SigningKey, n_links: int = 40,
     """
     rng = np.random.default_rng(seed)
     tr = Traffic()
-    plant, ctrl = Encoder(PLANT), Encoder(CONTROLLER, key=key)
+    plant, ctrl = Encoder(PLANT, key=key), Encoder(CONTROLLER, key=key)  # every frame signed, as on the bench
     ref = np.array([-20.0, 0.0, 6.0])
     if mode not in ("lockstep", "realtime"):
         raise ValueError(f"make_traffic: mode must be 'lockstep' or 'realtime', got {mode!r}")

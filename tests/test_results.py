@@ -80,8 +80,8 @@ def paper_combined():
 
 
 def test_paper_profile_force_design_takes_most_of_the_combined_disturbances(paper_combined):
-    """README (20 seeds): median suppression 64 % (p10-p90 56-75 %), controlled peak 0.235 m
-    (seeds 1-5: 56-72 %; the exact allocation gave 53-64 %, median 60 %)."""
+    """README (20 seeds): median suppression 70 % (p10-p90 60-74 %), controlled peak 0.215 m
+    (the exact allocation gave 60 %, seeds 1-5 53-64 %)."""
     on, off = paper_combined
     s = sorted(suppression(a, b) for a, b in zip(on, off))
     assert s[len(s) // 2] > 0.62
@@ -91,7 +91,7 @@ def test_paper_profile_force_design_takes_most_of_the_combined_disturbances(pape
 
 
 def test_paper_profile_force_design_holds_the_bow_wave_and_the_wake():
-    """README: bow wave 70 % (0.17 m, inside Rc); wake held within 16 mm (median of 20 seeds) on
+    """README: bow wave 70 % (0.17 m, inside Rc); wake held within 18 mm (median of 20 seeds) on
     noisy sensors."""
     bow = load_config(CONFIG_DIR / "scenarios" / "bow_wave.toml", profile="paper")
     on, off = simulate(bow, control=True), simulate(bow, control=False)
@@ -101,8 +101,8 @@ def test_paper_profile_force_design_holds_the_bow_wave_and_the_wake():
     assert simulate(wake, control=True)["peak_deviation_m"]["radial"] < 0.03
 
 
-@pytest.mark.xfail(strict=True, reason="paper profile, force design at fins.force_scale = 1: median 64 % on combined, "
-                                       "controlled peak 0.235 m (README); stronger fins do worse with this "
+@pytest.mark.xfail(strict=True, reason="paper profile, force design at fins.force_scale = 1: median 70 % on combined, "
+                                       "controlled peak 0.215 m (README); stronger fins do worse with this "
                                        "design (README, authority map)")
 def test_paper_goal_in_the_paper_profile(paper_combined):
     on, off = paper_combined

@@ -253,10 +253,10 @@ def test_pymavlink_log_tools_read_the_tlog_as_meant(tmp_path, key, traffic):
 
 
 def test_malformed_payloads_are_counted_and_dropped(tmp_path, key):
-    enc = Encoder(PLANT)
+    enc = Encoder(PLANT, key=key)  # signed, as the plant sends it
     good = enc.encode(ImuSample(1_000_000, (0.0, 0.0, -9.8), (0.0, 0.0, 0.0)))
     bad_crc = bytearray(good)
-    bad_crc[-1] ^= 0xFF
+    bad_crc[-MAV.MAVLINK_SIGNATURE_BLOCK_LEN - 1] ^= 0xFF  # the CRC's high byte, just before the signature
     forged = Encoder(CONTROLLER, key=SigningKey.generate()).encode(FinCommand(1_000_000, 0.1, 0.1))
     junk = [("sensors/imu", b""), ("sensors/imu", b"\xfd\x01"), ("sensors/imu", bytes(bad_crc)),
             ("sensors/imu", good + good), ("cmd/fins", forged), ("cmd/fins", good),
