@@ -13,7 +13,12 @@ Prints (with ``--json``) the figures issue 5 asks for:
 * ``zenoh_rtt_ms`` {p50, p99}: a bare ping-pong between two processes on this machine, the
   transport's own floor for comparison (benchmarks/zenoh_rtt.py);
 * from a lockstep run of the same scenario: ``lockstep_realtime_factor`` and, as its baseline,
-  the in-process ``simulate`` factor in this process (``lockstep_vs_in_process``).
+  the in-process ``simulate`` factor in this process (``lockstep_vs_in_process``);
+* ``signing``: the cost of MAVLink 2 signing on every sensor frame, in this process: encode and
+  decode of IMU frames with and without the run key (medians of interleaved rounds), µs per frame,
+  their ratio signed / unsigned, and the share of a 10 ms controller period that signing the
+  frames of one period (2 IMU, 1 attitude, 1 step marker, 0.2 DGPS) costs the plant and the
+  controller together. ``--signing-only`` measures just that.
 
 Targets: no plant deadline missed by more than 1 ms, controller period jitter p99 <= 0.3 ms,
 sensor -> command p99 <= 2 ms, lockstep >= 10x real time.
@@ -55,13 +60,54 @@ def zenoh_rtt() -> dict:
     return {"p50": rtt["p50"], "p99": rtt["p99"]}
 
 
+def signing_cost(n: int = 2000, rounds: int = 7) -> dict:
+    """Encode/decode cost of IMU frames with and without the run key (see the module docstring)."""
+    import statistics
+    import time
+
+    from link.messages import PLANT, Decoder, Encoder, Stream
+    from link.samples import ImuSample
+    from link.signing import generate_key, signing_timestamp
+
+    key, ts = generate_key().for_run("drogue/bench"), signing_timestamp()
+    samples = [ImuSample(i * 5_000_000, (0.0, 0.0, -9.81), (0.0, 0.001 * i, 0.0)) for i in range(n)]
+    legs = {"unsigned": None, "signed": key}
+    got = {name: {"encode": [], "decode": []} for name in legs}
+    for _ in range(rounds):
+        for name, k in legs.items():
+            enc = Encoder(PLANT, key=k, signing_timestamp=ts) if k else Encoder(PLANT)
+            t0 = time.perf_counter()
+            frames = [enc.encode(x) for x in samples]
+            t1 = time.perf_counter()
+            dec = Decoder(Stream.IMU, key=k, signing_timestamp=ts) if k else Decoder(Stream.IMU)
+            t2 = time.perf_counter()
+            decoded = [dec.decode(f) for f in frames]
+            t3 = time.perf_counter()
+            if any(d is None for d in decoded):
+                raise RuntimeError(f"{name}: a frame failed to decode")
+            got[name]["encode"].append((t1 - t0) / n * 1e6)
+            got[name]["decode"].append((t3 - t2) / n * 1e6)
+    med = {name: {op: statistics.median(v) for op, v in ops.items()} for name, ops in got.items()}
+    extra_us = sum(med["signed"][op] - med["unsigned"][op] for op in ("encode", "decode"))
+    frames_per_period = 2 + 1 + 1 + 0.2
+    return {"us_per_frame": med,
+            "signed_vs_unsigned": {op: med["signed"][op] / med["unsigned"][op] for op in ("encode", "decode")},
+            "extra_us_per_frame": extra_us,
+            "share_of_10ms_period": extra_us * frames_per_period / 10_000.0}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenario", default="combined")
     ap.add_argument("--duration", type=float, default=60.0, help="realtime run length, s")
     ap.add_argument("--lockstep-duration", type=float, default=7.0, help="lockstep run length, s")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--signing-only", action="store_true", help="only the signing cost (seconds, no processes)")
     a = ap.parse_args(argv)
+    if a.signing_only:
+        out = {"signing": signing_cost()}
+        print(json.dumps(out) if a.json else out)
+        return 0
 
     canaries = [subprocess.Popen([sys.executable, str(ROOT / "benchmarks" / "stall_canary.py"), "--cpu", str(c)],
                                  stdout=subprocess.PIPE, text=True, env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))
@@ -111,6 +157,7 @@ def main(argv=None) -> int:
         "in_process_realtime_factor": ref["realtime_factor"],
         "lockstep_vs_in_process": ls["realtime_factor"] / ref["realtime_factor"],
         "lockstep_digest_equals_in_process": ls["trajectory_digest"] == ref["trajectory_digest"],
+        "signing": signing_cost(),
     }
     if a.json:
         print(json.dumps(out))
