@@ -640,7 +640,7 @@ def _allocate_line_bam(d0, d1, u0, u1, k):
     e = _bam_sdiff(u1, (u0 + _HALF) & _MASK) >> 1
     c = (u0 + e) & _MASK
     cc, sc = sincos_bam(c)
-    ce, _se = sincos_bam(e & _MASK)
+    ce = sincos_bam(e & _MASK)[0]
     # T . v(c) with v(c) = (-sin c, -cos c)
     t_v = -_round_shift(ty * sc + tz * cc, UNIT_FRAC)
     across = t_v - _round_shift(k[_OMR] * ce, UNIT_FRAC)

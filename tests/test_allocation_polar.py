@@ -198,25 +198,8 @@ def test_fixed_and_float_laws_with_polar_allocation_regulate_and_stay_close():
 @settings(max_examples=40, deadline=None)
 @given(data=st.data())
 def test_compiled_core_with_polar_allocation_is_bit_exact_with_the_toolkit_path(data):
-    from test_controller_law import _assert_same, _twin_cores
-    fixed = quantize(_gains_with_polar())
-    fast, ref = _twin_cores(fixed, LawParams())
-    assert fast._compiled and fast._allocation.size == K.size
-    xf = fixed.x_fmt
-    x0 = np.array(data.draw(st.lists(st.integers(xf.raw_min, xf.raw_max), min_size=8, max_size=8)))
-    u0 = np.array(data.draw(st.lists(st.integers(0, TURN - 1), min_size=2, max_size=2)))
-    fast.set_state(x0, u0)
-    ref.set_state(x0, u0)
-    now = 0
-    for _ in range(data.draw(st.integers(1, 6))):
-        now += 10_000_000
-        raw = {}
-        for g in fixed.groups:
-            if data.draw(st.booleans()):
-                dev = data.draw(st.lists(st.integers(-int(g.y_dev_max.max()), int(g.y_dev_max.max())),
-                                         min_size=len(g.y_trim), max_size=len(g.y_trim)))
-                raw[g.name] = (now, g.y_trim + np.array(dev, dtype=np.int64))
-        _assert_same(fast.step(now, raw), ref._step_reference(now, raw))
+    from test_controller_law import assert_compiled_core_matches_toolkit
+    assert_compiled_core_matches_toolkit(data, quantize(_gains_with_polar()))
 
 
 def test_failsafe_with_polar_allocation_drives_to_trim_exactly():

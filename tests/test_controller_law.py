@@ -590,6 +590,30 @@ def _assert_same(a, b):
     assert a.x_raw.dtype == b.x_raw.dtype == np.int64
 
 
+def assert_compiled_core_matches_toolkit(data, fixed, n_states: int = 8) -> None:
+    """Drive the compiled core and ``_step_reference`` of ``fixed`` from one random raw state and
+    ring angles through 1-6 ticks of random in-range measurements (hypothesis ``data``); every
+    tick must agree bit for bit."""
+    fast, ref = _twin_cores(fixed, LawParams())
+    assert fast._compiled and fast._allocation.size == (0 if fixed.allocation is None else
+                                                        fixed.allocation.constants.size)
+    xf = fixed.x_fmt
+    x0 = np.array(data.draw(st.lists(st.integers(xf.raw_min, xf.raw_max), min_size=n_states, max_size=n_states)))
+    u0 = np.array(data.draw(st.lists(st.integers(0, 2**32 - 1), min_size=2, max_size=2)))
+    fast.set_state(x0, u0)
+    ref.set_state(x0, u0)
+    now = 0
+    for _ in range(data.draw(st.integers(1, 6))):
+        now += 10_000_000
+        raw = {}
+        for g in fixed.groups:
+            if data.draw(st.booleans()):
+                dev = data.draw(st.lists(st.integers(-int(g.y_dev_max.max()), int(g.y_dev_max.max())),
+                                         min_size=len(g.y_trim), max_size=len(g.y_trim)))
+                raw[g.name] = (now, g.y_trim + np.array(dev, dtype=np.int64))
+        _assert_same(fast.step(now, raw), ref._step_reference(now, raw))
+
+
 @settings(max_examples=60, deadline=None)
 @given(data=st.data(), params=st.sampled_from([PARAMS_TEST, PARAMS_WIDE]))
 def test_compiled_core_is_bit_exact_with_the_toolkit_path(data, params):

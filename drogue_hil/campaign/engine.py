@@ -42,20 +42,24 @@ def with_designs(plan: Plan, out_dir: Path, quiet: bool = False) -> tuple[Plan, 
     reads (:func:`drogue_hil.redesign.needs_design`) and neither the grid nor ``--set`` names a
     gains file: each point's ``design.gains_file`` then points at ``out_dir/gains/gains-<hash>.toml``
     (made once, reused by a rerun). Returns the plan and one record per designed point."""
-    from ..redesign import gains_for, needs_design
+    from ..redesign import design_key, gains_for, needs_design
 
     set_keys = [s.partition("=")[0].strip() for s in plan.sets]
     if not needs_design(plan.grid_keys) or "design.gains_file" in set_keys:
         return plan, []
     configs, overrides, records = [], [], []
-    for i, (cfg, ov) in enumerate(zip(plan.configs, plan.point_overrides)):
-        point = plan.spec.grid_points()[i]
+    failed: dict[str, str] = {}  # design key -> error: points that differ only elsewhere fail alike
+    for point, cfg, ov in zip(plan.spec.grid_points(), plan.configs, plan.point_overrides):
         if not quiet:
             print(f"campaign: controller for grid point {point}", file=sys.stderr, flush=True)
+        key = design_key(cfg)
         try:
+            if key in failed:
+                raise RuntimeError(failed[key])
             path, check, made = gains_for(cfg, Path(out_dir) / "gains")
         except Exception as exc:  # the point's runs fail with it; the others go on
-            text = f"designing the controller for grid point {point} failed: {error_text(exc)}"
+            failed.setdefault(key, error_text(exc))
+            text = f"designing the controller for grid point {point} failed: {failed[key]}"
             print(f"campaign: {text}", file=sys.stderr, flush=True)
             configs.append(cfg)
             overrides.append(tuple(ov))

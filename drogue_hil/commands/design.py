@@ -10,7 +10,6 @@ import sys
 import numpy as np
 
 from ..config import config_relative
-from ..redesign import NONLINEAR_CHECK_LIMIT_M, NONLINEAR_CHECK_S, nonlinear_check  # noqa: F401 (re-exported)
 from ._process_args import add_config_args, scenario_config
 
 
