@@ -244,6 +244,10 @@ class Design:
                                            doc="force design: trim's aft minus forward ring angle (180: the "
                                                "rings opposed, least net force; less: a bias away from the "
                                                "pairs' dead zone at zero force, resultant vertical)")
+    couple_input: bool = param(False, doc="force design: the model carries each pair at its own station (the resultant "
+                                          "at the forward pair's, the aft pair's force as a couple over the stations' "
+                                          "distance, fed from the applied angles); off: the aft pair counts with its "
+                                          "position-equivalent force at the forward station")
     force_average_roll: bool = param(False, doc="force design: design on the mean of the plant at trim and with both "
                                                  "rings a quarter turn on (the opposed plates' stiffness turns with them)")
     allocation_hysteresis_n: float = param(6.0, unit="N", min=0.0, max=1000.0,

@@ -332,12 +332,16 @@ class ForceInput:
     pair_force_n : (forward, aft) pair force at trim, N (the disc's radii).
     x_station_m : body x of the force's point of action, m (the pairs' stations weighted by their force).
     coefficients_per_n : (6, 2) fin increments [CD, CL, CY, Cl, Cm, Cn] per N of (F_y, F_z).
+    couple_per_n : (6, 2) or None
+        The increments per N of the aft pair's (F_y, F_z) from moving it from the forward to the
+        aft station (a pure couple, :math:`(x_a - x_f) \\times F`), when the model carries it.
     """
 
     qs_n: float
     pair_force_n: tuple[float, float]
     x_station_m: float
     coefficients_per_n: np.ndarray
+    couple_per_n: np.ndarray | None = None
 
     @property
     def unit_n(self) -> float:
@@ -359,7 +363,7 @@ def _station_coefficients(x_m: float, c_ref_m: float, qs_n: float) -> np.ndarray
     return M
 
 
-def force_input(cfg: Config, model, env, tab, eq, u0) -> ForceInput:
+def force_input(cfg: Config, model, env, tab, eq, u0, *, equivalent: bool = True) -> ForceInput:
     """:class:`ForceInput` at the trim ``eq``.
 
     The two pairs push at different stations, so near the rings' opposition they also make a
@@ -367,7 +371,8 @@ def force_input(cfg: Config, model, env, tab, eq, u0) -> ForceInput:
     the drogue's position. The input is therefore the force at the *forward* pair's station, and
     the aft pair counts with its quasi-static equivalent there: rho_eff = rho * s, s the ratio of
     the position DC gains of a force at the aft and at the forward station (geometric mean of the
-    lateral and vertical ratios, from the full linear model).
+    lateral and vertical ratios, from the full linear model). ``equivalent=False``: the aft pair's
+    own force (rho), for a model that carries its couple as an input of its own.
     """
     from .fins_config import fin_model_params
 
@@ -376,6 +381,9 @@ def force_input(cfg: Config, model, env, tab, eq, u0) -> ForceInput:
     fm = fin_model_params(cfg)
     c_ref = cfg.drogue.reference_length_m
     x_f, x_a = fm.x_cp_m(0), fm.x_cp_m(1)
+    couple = _station_coefficients(x_a, c_ref, qs) - _station_coefficients(x_f, c_ref, qs)
+    if not equivalent:
+        return ForceInput(qs, (qs * c_f, qs * c_a), x_f, _station_coefficients(x_f, c_ref, qs), couple)
     ring = fin_function(tab)
     M4 = np.hstack([_station_coefficients(x_f, c_ref, qs), _station_coefficients(x_a, c_ref, qs)])
     lin4 = linearize(model, env, tab, u0, eq, fin_fn=lambda a, b, u: ring(a, b, u0[0], u0[1]) + M4 @ u,
@@ -406,9 +414,15 @@ def design_force(cfg: Config, progress=None) -> DesignResult:
     say = progress or (lambda m: None)
     say("trimming at the rings' opposition")
     model, env, tab, u0, eq = trim(cfg)
-    fi = force_input(cfg, model, env, tab, eq, u0)
+    couple = d.couple_input
+    if couple and d.force_average_roll:
+        raise ValueError("design.couple_input and design.force_average_roll cannot be combined")
+    fi = force_input(cfg, model, env, tab, eq, u0, equivalent=not couple)
     ring = fin_function(tab)
     M = fi.coefficients_per_n * fi.unit_n  # per normalized force
+    n_fin = 4 if couple else 2  # model inputs of the fins: the resultant (y, z) [, the aft pair's couple (y, z)]
+    if couple:
+        M = np.hstack([M, fi.couple_per_n * fi.unit_n])
 
     def fin_fn(a, b, u):
         return ring(a, b, u0[0], u0[1]) + M @ u
@@ -423,15 +437,15 @@ def design_force(cfg: Config, progress=None) -> DesignResult:
         gust_force = _gust_force_per_mps(model, env_g, track, eq)
 
         def set_gust(u):
-            track[:, 1] = u[2]
-            track[:, 2] = u[3]
+            track[:, 1] = u[n_fin]
+            track[:, 2] = u[n_fin + 1]
 
-        lin = linearize(model, env_g, tab, u0, eq, fin_fn=lambda a, b, u: fin_fn(a, b, u[:2]),
-                        u_nominal=np.zeros(4), du_eps=1e-3, pre_fn=set_gust)
-        lin_gust = lin
-        lin = Linearization(lin.A, lin.B[:, :2], lin.C, lin.D[:, :2], lin.y_trim)
+        lin = linearize(model, env_g, tab, u0, eq, fin_fn=lambda a, b, u: fin_fn(a, b, u[:n_fin]),
+                        u_nominal=np.zeros(n_fin + 2), du_eps=1e-3, pre_fn=set_gust)
     else:
-        lin = linearize(model, env, tab, u0, eq, fin_fn=fin_fn, u_nominal=np.zeros(2), du_eps=1e-3)
+        lin = linearize(model, env, tab, u0, eq, fin_fn=fin_fn, u_nominal=np.zeros(n_fin), du_eps=1e-3)
+    lin_all = lin  # inputs: the resultant, the couple (couple_input), the gust (disturbance_states)
+    lin = Linearization(lin.A, lin.B[:, :2], lin.C, lin.D[:, :2], lin.y_trim)
     if np.max(np.linalg.eigvals(lin.A).real) >= 0:
         raise RuntimeError("the linearized plant at trim is not stable; balanced reduction needs a stable model")
     checked = [lin]
@@ -449,22 +463,23 @@ def design_force(cfg: Config, progress=None) -> DesignResult:
         lin_design = Linearization(*(0.5 * (getattr(lin, k) + getattr(lin90, k)) for k in ("A", "B", "C", "D")),
                                    lin.y_trim)
     say("reducing")
-    if gust_inputs:
+    if gust_inputs or couple:
         # balanced on the outputs in units of their sensors' noise: in SI units the truncation keeps
         # the metres and drops what the gyros and the attitude see of the gust (yaw 38 %, yaw rate
         # 75 % rms error at 24-40 states), and the observer, trusting those sensors most, then
         # reads the position wrongly (2-3x laterally, 0.19 m rms with the fins at trim)
-        lin_red = Linearization(lin_design.A, np.hstack([lin_design.B, lin_gust.B[:, 2:]]), lin_design.C,
-                                np.hstack([lin_design.D, lin_gust.D[:, 2:]]), lin.y_trim)
-        red = reduce_to_physical_state(lin_red, d.reduced_order, BALANCE_SCALE)
+        lin_red = Linearization(lin_design.A, np.hstack([lin_design.B, lin_all.B[:, 2:]]), lin_design.C,
+                                np.hstack([lin_design.D, lin_all.D[:, 2:]]), lin.y_trim)
+        red = reduce_to_physical_state(lin_red, d.reduced_order, BALANCE_SCALE if gust_inputs else None)
     else:
         red = reduce_to_physical_state(lin_design, d.reduced_order)
     dt = 1.0 / d.controller_rate_hz
     disc = control.sample_system(red, dt, method="zoh")
     Ad, Bd, Cd = np.asarray(disc.A), np.asarray(disc.B), np.asarray(disc.C)
-    Bw = Bd[:, 2:4]  # where the gust states enter (empty without them)
+    Bc = Bd[:, 2:n_fin]  # where the aft pair's couple enters (empty without it)
+    Bw = Bd[:, n_fin:n_fin + 2]  # where the gust states enter (empty without them)
     Bd = Bd[:, :2]
-    if gust_inputs:
+    if gust_inputs or couple:
         red = control.ss(red.A, red.B[:, :2], red.C, red.D[:, :2])
     order = Ad.shape[0]
     f_ref = d.bryson_force_n if d.bryson_force_n > 0 else fi.pair_force_n[0] + fi.pair_force_n[1]
@@ -527,9 +542,19 @@ def design_force(cfg: Config, progress=None) -> DesignResult:
         allocation=PolarAllocation(fi.force_ratio, tuple(float(v) for v in u0),
                                    min(hyst if d.allocation_method == "exact" else d.allocation_line_band_n / fi.unit_n,
                                        1.0), d.allocation_method),
+        B_couple=np.vstack([Bc, np.zeros((n_d, 2))]) if couple else None,
     )
+    B_check = B
+    if couple:
+        # the linear checks take the couple as the along-line split of the resultant: moving the
+        # rings' half-difference, the aft pair makes rho / (1 + rho) of the force change
+        share = fi.force_ratio / (1.0 + fi.force_ratio)
+        lin = Linearization(lin.A, lin.B + share * lin_all.B[:, 2:4], lin.C, lin.D + share * lin_all.D[:, 2:4],
+                            lin.y_trim)
+        checked = [lin]
+        B_check = B + share * gains.B_couple
     full = control.sample_system(with_servo_lag(lin, sel, cfg.fins.servo_tau_s), dt, method="zoh")
-    ctrl = observer_controller(A, B, Cm, Kf, Lall, dt)
+    ctrl = observer_controller(A, B_check, Cm, Kf, Lall, dt)
     say("full-order check")
     margins = loop_margins(full, ctrl, input_names=("f_y", "f_z"))
     rho_full = max(full_order_radius(control.sample_system(with_servo_lag(x, sel, cfg.fins.servo_tau_s), dt,

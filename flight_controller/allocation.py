@@ -485,6 +485,14 @@ class PolarAllocation:
         """du_eq = F(u) - F_0, (2,) normalized: the force the applied angles make, less the trim's."""
         return self.force(u_rad) - self._f0
 
+    def couple(self, u_rad) -> np.ndarray:
+        """The aft pair's force less its trim value, rho (v(delta_a) - v(delta_a,0)), (2,) normalized.
+
+        The law's model takes the resultant at the forward pair's station; the aft pair pushes
+        ``x_a - x_f`` behind it, so its force also brings the couple of this vector over that arm
+        (an input of its own in the model, ``Gains.B_couple``)."""
+        return self.force_ratio * (_v(float(u_rad[1])) - _v(self.u_trim_rad[1]))
+
     def _track_line(self, t, u_now_rad, step: float) -> np.ndarray:
         """Line tracking, float reference of :func:`_allocate_line_bam` (see the section comment)."""
         rho, h = self.force_ratio, self.hysteresis
@@ -590,6 +598,20 @@ def allocate_polar_bam(d0, d1, u0, u1, k):
     if tm < tp:
         return fm_, am_
     return fp_, ap_
+
+
+@numba.njit(cache=True)
+def couple_bam(u1, u1_trim, k, lo, hi):
+    """The couple input (2^-32 turn each, saturated to [lo, hi]) of the applied aft ring angle
+    ``u1`` (binary): rho (v(u1) - v(u1_trim)) scaled as :func:`equivalent_bam` scales forces;
+    integer reference of :meth:`PolarAllocation.couple`."""
+    ca, sa = sincos_bam(u1)
+    c0, s0 = sincos_bam(u1_trim)
+    ey = _round_shift(k[_RHO] * (s0 - sa), UNIT_FRAC)
+    ez = _round_shift(k[_RHO] * (c0 - ca), UNIT_FRAC)
+    du0 = _round_shift(k[_JI] * ey + k[_JI + 1] * ez, _JI_SHIFT)
+    du1 = _round_shift(k[_JI + 2] * ey + k[_JI + 3] * ez, _JI_SHIFT)
+    return _limit(du0, lo, hi), _limit(du1, lo, hi)
 
 
 def polar_constants(a: PolarAllocation) -> np.ndarray:

@@ -36,6 +36,7 @@ errors). ``n`` states, ``p`` inputs, ``m_g`` measurements in group ``g``::
     [float]                                  # discrete model and gains on deviations from trim
     A = [[...]]                              # (n, n)  x+ = A x + B du
     B = [[...]]                              # (n, p)
+    B_couple = [[...]]                       # (n, 2), optional (polar allocation): x+ += B_couple c, c the aft pair's couple input
     K = [[...]]                              # (p, n)  du = -K x
     [float.C]
     <g> = [[...]]                            # (m_g, n) y_g - y_trim_g = C_g x
@@ -258,6 +259,9 @@ class Gains:
     #: force allocation of the commands (None: the linear law, commands clipped at du_max_rad);
     #: PolarAllocation: the inputs are fin forces (normalized by the forward pair's), not ring angles
     allocation: Allocation | PolarAllocation | None = None
+    #: (n, 2) where the aft pair's couple enters the prediction (polar allocation only; None:
+    #: the model has no couple input). Input: :meth:`PolarAllocation.couple` of the applied angles.
+    B_couple: np.ndarray | None = None
     source: str = field(default="<memory>", compare=False)
 
     def __post_init__(self):
@@ -288,6 +292,10 @@ class Gains:
         if self.failsafe_group not in names:
             raise _error(src, "meta.failsafe_group",
                          f"{self.failsafe_group!r} is not one of the groups {list(names)}")
+        if self.B_couple is not None:
+            put("B_couple", _array(self.B_couple, (n, 2), "float.B_couple", src))
+            if not isinstance(self.allocation, PolarAllocation):
+                raise _error(src, "float.B_couple", "a couple input needs the polar allocation")
         if self.allocation is not None:
             if p != 2:
                 raise _error(src, "allocation", f"allocates two fin rings, the gains have {p} inputs")
@@ -391,7 +399,7 @@ def from_document(document: Mapping[str, Any], source: str = "<memory>") -> Gain
     _table(document, "group", names, source)
     trim = _table(document, "trim", _TRIM_KEYS, source)
     y_trim = _table(document, "trim.y_trim", names, source)
-    flt = _table(document, "float", _FLOAT_KEYS, source)
+    flt = _table(document, "float", _FLOAT_KEYS, source, optional=("B_couple",))
     c_tab = _table(document, "float.C", names, source)
     l_tab = _table(document, "float.L", names, source)
     groups = []
@@ -422,6 +430,8 @@ def from_document(document: Mapping[str, Any], source: str = "<memory>") -> Gain
         except ValueError as exc:
             raise _error(source, "allocation", str(exc)) from None
         gains = replace(gains, allocation=allocation)
+    if "B_couple" in flt:  # with the allocation it needs
+        gains = replace(gains, B_couple=flt["B_couple"])
     if "fixed" in document:
         _compare(document["fixed"], _fixed_document(quantize(gains)), "fixed", source)
     return gains
@@ -467,7 +477,7 @@ class FixedGains:
     x_fmt: QFormat
     du_fmt: QFormat
     A: FixedMatrix  #: x -> x
-    B: FixedMatrix  #: du (turns) -> x, i.e. B * 2*pi
+    B: FixedMatrix  #: du (turns) -> x, i.e. B * 2*pi; with a couple input [B, B_couple] * 2*pi (n, 4)
     K: FixedMatrix  #: x -> du (turns), i.e. K / (2*pi)
     u_trim_bam: np.ndarray  #: (p,) int64 binary angles
     groups: tuple[FixedGroup, ...]
@@ -481,8 +491,9 @@ class FixedGains:
         )
         u_trim = bam_to_rad(self.u_trim_bam)
         allocation = self.source.allocation
+        B = self.B.to_float() / TWO_PI
         return replace(
-            self.source, A=self.A.to_float(), B=self.B.to_float() / TWO_PI,
+            self.source, A=self.A.to_float(), B=B[:, :2], B_couple=None if B.shape[1] == 2 else B[:, 2:],
             K=self.K.to_float() * TWO_PI, u_trim_rad=u_trim, groups=groups,
             allocation=None if allocation is None else replace(allocation, u_trim_rad=tuple(u_trim)),
         )
@@ -515,7 +526,8 @@ def quantize(gains: Gains) -> FixedGains:
     return FixedGains(
         source=gains, x_fmt=x_fmt, du_fmt=du_fmt,
         A=_fixed_matrix(gains.A, x_fmt, x_fmt, "float.A", src),
-        B=_fixed_matrix(gains.B * TWO_PI, du_fmt, x_fmt, "float.B", src),
+        B=_fixed_matrix((gains.B if gains.B_couple is None else np.hstack([gains.B, gains.B_couple])) * TWO_PI,
+                        du_fmt, x_fmt, "float.B", src),
         K=_fixed_matrix(gains.K / TWO_PI, x_fmt, du_fmt, "float.K", src),
         u_trim_bam=rad_to_bam(gains.u_trim_rad), groups=tuple(groups),
         allocation=None if gains.allocation is None else FixedAllocation.from_float(gains.allocation),
@@ -588,6 +600,7 @@ def to_document(gains: Gains) -> dict[str, Any]:
         },
         "float": {
             "A": gains.A.tolist(), "B": gains.B.tolist(), "K": gains.K.tolist(),
+            **({"B_couple": gains.B_couple.tolist()} if gains.B_couple is not None else {}),
             "C": {g.name: g.C.tolist() for g in gains.groups},
             "L": {g.name: g.L.tolist() for g in gains.groups},
         },

@@ -164,13 +164,15 @@ class FloatLaw:
         self.params = params
         self._step_rad = math.radians(params.slew_rate_dps) * gains.dt_s
         self._watchdog = _make_watchdog(gains, params.failsafe_timeout_s)
+        #: the prediction's input matrix: B, or [B, B_couple] acting on [du_eq, couple]
+        self._B = gains.B if gains.B_couple is None else np.hstack([gains.B, gains.B_couple])
         self.reset()
 
     def reset(self) -> None:
         """Start-up state: estimate at trim, command at trim, no samples seen (FAILSAFE)."""
         self._x = np.zeros(self.gains.n_states)
         self._u = wrap_angle(self.gains.u_trim_rad)
-        self._du = np.zeros(self.gains.n_inputs)
+        self._du = np.zeros(self._B.shape[1])
         self._watchdog.reset()
 
     @property
@@ -195,7 +197,10 @@ class FloatLaw:
         a = self.gains.allocation
         if a is None:
             return angle_diff(u_rad, self.gains.u_trim_rad)
-        return np.clip(a.equivalent(u_rad), -math.pi, math.pi)
+        du = a.equivalent(u_rad)
+        if self.gains.B_couple is not None:
+            du = np.concatenate([du, a.couple(u_rad)])
+        return np.clip(du, -math.pi, math.pi)
 
     def warm(self) -> None:
         """Nothing to do: the float law is the reference, not the flight code (see :meth:`FixedLaw.warm`)."""
@@ -224,7 +229,7 @@ class FloatLaw:
         g_all, wd = self.gains, self._watchdog
         now = wd.begin_tick(now_ns)
         _unknown_groups(measurements, g_all.group_names)
-        x = g_all.A @ self._x + g_all.B @ self._du
+        x = g_all.A @ self._x + self._B @ self._du
         used, rejected = [], []
         for i, g in enumerate(g_all.groups):
             if g.name not in measurements:
@@ -338,7 +343,7 @@ def _tick(x, du, u, A, B, C, L, K, rows, group_cfg, fuse, dev, cfg, u_trim, fail
     ``allocation``: the constants of :func:`flight_controller.allocation.allocate_bam`, or empty
     for the linear law.
     """
-    n, p = A.shape[0], B.shape[1]
+    n, p = A.shape[0], K.shape[0]  # p commands; B has p columns, or 2 p with the couple input
     a_shift, b_shift, x_lo, x_hi, k_shift, d_lo, d_hi, du_max, max_step = (
         cfg[0], cfg[1], cfg[2], cfg[3], cfg[4], cfg[5], cfg[6], cfg[7], cfg[8])
     ax = np.empty(n, np.int64)
@@ -365,7 +370,7 @@ def _tick(x, du, u, A, B, C, L, K, rows, group_cfg, fuse, dev, cfg, u_trim, fail
     kx = np.empty(p, np.int64)
     _matvec_into(kx, K, xn, k_shift, d_lo, d_hi)
     un = np.empty(p, np.int64)
-    dun = np.empty(p, np.int64)
+    dun = np.zeros(B.shape[1], np.int64)
     allocate = allocation.shape[0] > 0
     polar = allocation.shape[0] == _N_POLAR
     targets = np.empty(p, np.int64)
@@ -391,6 +396,8 @@ def _tick(x, du, u, A, B, C, L, K, rows, group_cfg, fuse, dev, cfg, u_trim, fail
             dun[i] = _bam_diff(un[i], u_trim[i])
     if allocate:
         dun[0], dun[1] = alloc.equivalent_bam(un[0], un[1], allocation, d_lo, d_hi)
+        if B.shape[1] == 4:
+            dun[2], dun[3] = alloc.couple_bam(un[1], u_trim[1], allocation, d_lo, d_hi)
     return xn, un, dun
 
 
@@ -441,6 +448,7 @@ def _core_step(now, present, ok, stamps, y, y_trim, y_dev_max, newest_valid, las
         x[i] = xn[i]
     for i in range(un.shape[0]):
         u[i] = un[i]
+    for i in range(dun.shape[0]):
         du[i] = dun[i]
     return xn, un, mode, used, stale, rejected
 
@@ -509,7 +517,7 @@ class FixedCore:
         """Start-up state: estimate at trim, command at trim, no samples seen (FAILSAFE)."""
         self._x = np.zeros(self._n, dtype=np.int64)
         self._u = self._u_trim.copy()
-        self._du = np.zeros(self._p, dtype=np.int64)
+        self._du = np.zeros(self._B.shape[1], dtype=np.int64)
         self._watchdog.reset()
 
     @property
@@ -535,8 +543,10 @@ class FixedCore:
         if not self._allocation.size:
             return fp.bam_diff(u_bam, self._u_trim)
         duf = self._du_fmt
-        return np.array(alloc.equivalent_bam(int(u_bam[0]), int(u_bam[1]), self._allocation,
-                                             duf.raw_min, duf.raw_max), dtype=np.int64)
+        du = alloc.equivalent_bam(int(u_bam[0]), int(u_bam[1]), self._allocation, duf.raw_min, duf.raw_max)
+        if self._B.shape[1] == 4:
+            du += alloc.couple_bam(int(u_bam[1]), int(self._u_trim[1]), self._allocation, duf.raw_min, duf.raw_max)
+        return np.array(du, dtype=np.int64)
 
     def _deviation(self, g: FixedGroup, y) -> np.ndarray | None:
         if y is None:
@@ -836,10 +846,13 @@ def step_error_bound(fixed: FixedGains, params: LawParams = LawParams()) -> Step
     g, q = fixed.source, fixed.dequantize()
     lx, lb = fixed.x_fmt.lsb, TWO_PI * 2.0**-fp.BAM_BITS
     X = g.x_dev_max.astype(np.float64)
-    DU = np.full(g.n_inputs, params.du_max_rad)
-    err = (np.abs(q.A - g.A) @ X + np.abs(q.B - g.B) @ DU + np.abs(g.B) @ np.full(g.n_inputs, 0.5 * lb)
+    B, Bq = g.B, q.B
+    if g.B_couple is not None:
+        B, Bq = np.hstack([g.B, g.B_couple]), np.hstack([q.B, q.B_couple])
+    DU = np.full(B.shape[1], params.du_max_rad)
+    err = (np.abs(q.A - g.A) @ X + np.abs(Bq - B) @ DU + np.abs(B) @ np.full(B.shape[1], 0.5 * lb)
            + 2 * 0.5 * lx)
-    mag = np.abs(g.A) @ X + np.abs(g.B) @ DU
+    mag = np.abs(g.A) @ X + np.abs(B) @ DU
     for gs, gq, fg in zip(g.groups, q.groups, fixed.groups):
         ly = fg.y_fmt.lsb
         innovation_mag = gs.y_dev_max + np.abs(gs.C) @ mag
