@@ -210,6 +210,10 @@ class Design:
     observer_input_noise_rad: float = param(0.05, unit="rad", min=0.0, max=10.0,
                                             doc="Kalman process noise as an unknown fin input, rms per tick: "
                                                 "how strongly the observer attributes unexplained motion to disturbances")
+    observer_input_noise_n: float = param(0.0, unit="N", min=0.0, max=1e5,
+                                          doc="force design: the same in N of fin force, so that it does not grow "
+                                              "with fins.force_scale; 0 = observer_input_noise_rad forward-pair "
+                                              "forces")
     force_allocation: bool = param(True, doc="the law turns its commands into ring angles by the exact inverse of the "
                                              "two-ring force map (flight_controller.allocation); false: linear, "
                                              "commands clipped at 45 deg")
@@ -224,6 +228,9 @@ class Design:
                            "drogue (trim at the rings' opposition, polar allocation; drogue_hil.design.design_force)")
     bryson_position_m: float = param(0.1, unit="m", min=1e-4, max=10.0,
                                      doc="force design: Bryson's largest acceptable position error (Q = 1/this^2 on y, z)")
+    bryson_position_z_m: float = param(0.0, unit="m", min=0.0, max=10.0,
+                                       doc="force design: the same for the vertical position alone; 0 = "
+                                           "bryson_position_m")
     bryson_force_n: float = param(130.0, unit="N", min=0.0, max=1e5,
                                   doc="force design: Bryson's largest force (R = 1/this^2; about the Fig. 10 plates' "
                                       "authority, kept fixed so that stronger fins only widen the saturation); "

@@ -393,13 +393,28 @@ def force_input(cfg: Config, model, env, tab, eq, u0, *, equivalent: bool = True
     return ForceInput(qs, (qs * c_f, qs * c_a * ratio), x_f, _station_coefficients(x_f, c_ref, qs))
 
 
+def bryson_state_weights(d) -> np.ndarray:
+    """(8, 8) Q on :data:`STATE_NAMES` for the force design: 1/p^2 on y and z (p = ``bryson_position_m``,
+    vertically ``bryson_position_z_m`` when > 0), the paper's ``q_velocity``, ``q_angle``, ``q_rate``."""
+    p_z = d.bryson_position_z_m if d.bryson_position_z_m > 0 else d.bryson_position_m
+    return np.diag([1.0 / d.bryson_position_m ** 2, 1.0 / p_z ** 2] + [d.q_velocity] * 2 + [d.q_angle] * 2
+                   + [d.q_rate] * 2)
+
+
+def observer_input_noise(d, unit_n: float) -> float:
+    """rms of the observer's unknown fin input per tick, in the law's force unit (``unit_n`` N):
+    ``observer_input_noise_n / unit_n`` when that key is > 0, else ``observer_input_noise_rad``."""
+    return d.observer_input_noise_n / unit_n if d.observer_input_noise_n > 0 else d.observer_input_noise_rad
+
+
 def design_force(cfg: Config, progress=None) -> DesignResult:
     """The force-unit design (``design.input = "force"``), see the module docstring.
 
     1. Trim at the rings' opposition (Delta = pi, the net fin force their difference).
     2. Linearize with the fin force at the drogue as the input (:class:`ForceInput`), normalized
        by the forward pair's force (the law's unit; the polar allocation inverts force -> rings).
-    3. Balanced reduction, LQR with Bryson weights: position ``bryson_position_m``, force
+    3. Balanced reduction, LQR with Bryson weights: position ``bryson_position_m`` (vertically
+       ``bryson_position_z_m`` when set), force
        ``bryson_force_n`` (0: the pairs' sum), the paper's other variables ``q_velocity``,
        ``q_angle``, ``q_rate``.
     4. Two gust states d (``design.disturbance_states``; Gauss-Markov, tau ``disturbance_tau_s``,
@@ -483,7 +498,7 @@ def design_force(cfg: Config, progress=None) -> DesignResult:
         red = control.ss(red.A, red.B[:, :2], red.C, red.D[:, :2])
     order = Ad.shape[0]
     f_ref = d.bryson_force_n if d.bryson_force_n > 0 else fi.pair_force_n[0] + fi.pair_force_n[1]
-    Q8 = np.diag([1.0 / d.bryson_position_m ** 2] * 2 + [d.q_velocity] * 2 + [d.q_angle] * 2 + [d.q_rate] * 2)
+    Q8 = bryson_state_weights(d)
     Cx = Cd[: len(STATE_NAMES)]
     Q = Cx.T @ Q8 @ Cx
     Q = 0.5 * (Q + Q.T) + 1e-12 * np.trace(Q) * np.eye(order)
@@ -513,8 +528,9 @@ def design_force(cfg: Config, progress=None) -> DesignResult:
     sigma_d = d.disturbance_sigma_n / gust_force if gust_inputs else np.zeros(0)
     q_d = sigma_d ** 2 * (1.0 - a_d * a_d)
     G = np.hstack([np.eye(order + n_d), B])
+    input_noise = observer_input_noise(d, fi.unit_n)
     process = np.diag(np.concatenate([np.full(order, d.observer_state_noise), q_d,
-                                      np.full(2, d.observer_input_noise_rad ** 2)]))
+                                      np.full(2, input_noise ** 2)]))
     say("observer")
     Lall, _, obs_eig = control.dlqe(A, G, Cm, process, np.diag(meas_sigma ** 2))
     Lall = np.asarray(Lall)

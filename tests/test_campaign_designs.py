@@ -51,8 +51,10 @@ def test_each_grid_point_gets_its_own_design(designed):
     assert d["point"] == {"design.bryson_force_n": 90.0}
     gains = Gains.load(d["gains_file"])
     shipped = Gains.load(resolve_scenario_path("turbulence").parent.parent / "gains" / "paper.toml")
-    # R of the force design is (unit / bryson_force_n)^2: 100 N shipped, 90 N at this point
-    np.testing.assert_allclose(np.diag(gains.lqr_R) / np.diag(shipped.lqr_R), (100.0 / 90.0) ** 2, rtol=1e-9)
+    # R of the force design is (unit / bryson_force_n)^2: the profile's force shipped, 90 N at this point
+    f_shipped = load_config(resolve_scenario_path("turbulence"), profile="paper").design.bryson_force_n
+    assert f_shipped != 90.0
+    np.testing.assert_allclose(np.diag(gains.lqr_R) / np.diag(shipped.lqr_R), (f_shipped / 90.0) ** 2, rtol=1e-9)
     assert first["completed"] == 1 and first["failed"] == 0
 
 

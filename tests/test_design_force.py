@@ -114,3 +114,29 @@ def test_balancing_in_sensor_units_keeps_what_the_gyros_see_of_a_gust(cfg, trimm
     # a steady gust at the drogue: its static displacement (0.035 m per m/s sideways)
     dc = np.asarray(control.dcgain(control.ss(lin.A, lin.B, lin.C[:2], lin.D[:2])))
     assert dc[0, 0] == pytest.approx(0.0346, rel=0.1) and dc[1, 1] == pytest.approx(0.0144, rel=0.1)
+
+
+def test_bryson_weights_take_the_vertical_position_apart_when_set(cfg):
+    d = dataclasses.replace(cfg.design, bryson_position_m=0.2, bryson_position_z_m=0.0)
+    assert np.diag(D.bryson_state_weights(d))[:2] == pytest.approx([25.0, 25.0])
+    d = dataclasses.replace(d, bryson_position_z_m=0.1)
+    q = np.diag(D.bryson_state_weights(d))
+    assert q[:2] == pytest.approx([25.0, 100.0])
+    assert q[2:] == pytest.approx([d.q_velocity] * 2 + [d.q_angle] * 2 + [d.q_rate] * 2)
+
+
+def test_observer_input_noise_in_newtons_is_the_same_design_as_in_force_units(cfg):
+    """0.8 forward-pair forces and 0.8 x that force in N give the same observer to the last bit;
+    in N the noise does not grow with fins.force_scale (twice the fins: half in force units)."""
+    a = D.design(dataclasses.replace(cfg, design=dataclasses.replace(cfg.design, observer_input_noise_rad=0.8)))
+    unit = a.checks["force_unit_n"]
+    assert D.observer_input_noise(cfg.design, unit) == cfg.design.observer_input_noise_rad
+    by_n = dataclasses.replace(cfg.design, observer_input_noise_rad=5.0, observer_input_noise_n=0.8 * unit)
+    assert D.observer_input_noise(by_n, unit) == pytest.approx(0.8, rel=1e-15)
+    assert D.observer_input_noise(by_n, 2.0 * unit) == pytest.approx(0.4, rel=1e-15)
+    b = D.design(dataclasses.replace(cfg, design=by_n))
+    for ga, gb in zip(a.gains.groups, b.gains.groups):
+        np.testing.assert_allclose(gb.L, ga.L, rtol=1e-9, atol=1e-12)
+    # and it matters: a fifth of the noise is another observer
+    c = D.design(dataclasses.replace(cfg, design=dataclasses.replace(by_n, observer_input_noise_n=0.16 * unit)))
+    assert max(float(np.max(np.abs(gc.L - ga.L))) for gc, ga in zip(c.gains.groups, a.gains.groups)) > 1e-3

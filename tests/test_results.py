@@ -101,8 +101,8 @@ def test_paper_profile_force_design_holds_the_bow_wave_and_the_wake():
     assert simulate(wake, control=True)["peak_deviation_m"]["radial"] < 0.03
 
 
-@pytest.mark.xfail(strict=True, reason="paper profile, force design at fins.force_scale = 1: median 70 % on combined, "
-                                       "controlled peak 0.215 m (README); stronger fins do worse with this "
+@pytest.mark.xfail(strict=True, reason="paper profile, force design at fins.force_scale = 1: median 75 % on combined, "
+                                       "controlled peak 0.177 m (README); k = 1.25-1.3 reaches 80 % but not 0.1 m with this "
                                        "design (README, authority map)")
 def test_paper_goal_in_the_paper_profile(paper_combined):
     on, off = paper_combined
