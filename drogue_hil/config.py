@@ -205,6 +205,10 @@ class Design:
     q_rate: float = param(1.0e4, min=0.0, doc="Q weight on omega_z, omega_y (s^2/rad^2)")
     r_input: float = param(0.0612e-7, min=1e-30, doc="R weight on both fin angles (1/rad^2)")
     reduced_order: int = param(8, min=8, max=40, doc="order of the balanced reduction (the LQR state is 8)")
+    reduced_order_max: int = param(40, min=8, max=40,
+                                   doc="force design: when the full-order check finds the reduced model misses a "
+                                       "mode the controller excites, the reduction is raised by 4 states, up to this "
+                                       "(reduced_order or less: no retry)")
     observer_state_noise: float = param(1.0e-8, min=0.0, max=1.0,
                                         doc="Kalman process noise on every reduced state, per tick (state units^2)")
     observer_input_noise_rad: float = param(0.05, unit="rad", min=0.0, max=10.0,

@@ -27,6 +27,7 @@ ring angles), Bryson weights, and optional gust states in the observer (the gust
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -430,17 +431,12 @@ def design_force(cfg: Config, progress=None) -> DesignResult:
     say("trimming at the rings' opposition")
     model, env, tab, u0, eq = trim(cfg)
     couple = d.couple_input
-    if couple and d.force_average_roll:
-        raise ValueError("design.couple_input and design.force_average_roll cannot be combined")
     fi = force_input(cfg, model, env, tab, eq, u0, equivalent=not couple)
     ring = fin_function(tab)
     M = fi.coefficients_per_n * fi.unit_n  # per normalized force
     n_fin = 4 if couple else 2  # model inputs of the fins: the resultant (y, z) [, the aft pair's couple (y, z)]
     if couple:
         M = np.hstack([M, fi.couple_per_n * fi.unit_n])
-
-    def fin_fn(a, b, u):
-        return ring(a, b, u0[0], u0[1]) + M @ u
 
     say("linearizing the full model (force input)")
     gust_inputs = d.disturbance_states
@@ -455,15 +451,22 @@ def design_force(cfg: Config, progress=None) -> DesignResult:
             track[:, 1] = u[n_fin]
             track[:, 2] = u[n_fin + 1]
 
-        lin = linearize(model, env_g, tab, u0, eq, fin_fn=lambda a, b, u: fin_fn(a, b, u[:n_fin]),
-                        u_nominal=np.zeros(n_fin + 2), du_eps=1e-3, pre_fn=set_gust)
-    else:
-        lin = linearize(model, env, tab, u0, eq, fin_fn=fin_fn, u_nominal=np.zeros(n_fin), du_eps=1e-3)
-    lin_all = lin  # inputs: the resultant, the couple (couple_input), the gust (disturbance_states)
-    lin = Linearization(lin.A, lin.B[:, :2], lin.C, lin.D[:, :2], lin.y_trim)
+    def linearize_at(uc, eqc) -> Linearization:
+        """The full model at rings ``uc``, inputs: the resultant, the couple, the gust (as configured)."""
+        if gust_inputs:
+            return linearize(model, env_g, tab, uc, eqc, fin_fn=lambda a, b, u: ring(a, b, uc[0], uc[1]) + M @ u[:n_fin],
+                             u_nominal=np.zeros(n_fin + 2), du_eps=1e-3, pre_fn=set_gust)
+        return linearize(model, env, tab, uc, eqc, fin_fn=lambda a, b, u: ring(a, b, uc[0], uc[1]) + M @ u,
+                         u_nominal=np.zeros(n_fin), du_eps=1e-3)
+
+    def force_columns(x: Linearization) -> Linearization:
+        return Linearization(x.A, x.B[:, :2], x.C, x.D[:, :2], x.y_trim)
+
+    lin_all = linearize_at(u0, eq)  # inputs: the resultant, the couple (couple_input), the gust (disturbance_states)
+    lin = force_columns(lin_all)
     if np.max(np.linalg.eigvals(lin.A).real) >= 0:
         raise RuntimeError("the linearized plant at trim is not stable; balanced reduction needs a stable model")
-    checked = [lin]
+    checked = [lin_all]
     lin_design = lin
     if d.force_average_roll:
         # the opposed plates' crossflow stiffness and couple lie in the plane of the rings and turn
@@ -472,11 +475,11 @@ def design_force(cfg: Config, progress=None) -> DesignResult:
         say("linearizing with the rings a quarter turn on")
         u90 = u0 + 0.5 * math.pi
         eq90 = solve_equilibrium(model, env, fin_coef_fn=lambda a, b: ring(a, b, u90[0], u90[1]))
-        lin90 = linearize(model, env, tab, u90, eq90, u_nominal=np.zeros(2), du_eps=1e-3,
-                          fin_fn=lambda a, b, u: ring(a, b, u90[0], u90[1]) + M @ u)
-        checked.append(lin90)
-        lin_design = Linearization(*(0.5 * (getattr(lin, k) + getattr(lin90, k)) for k in ("A", "B", "C", "D")),
-                                   lin.y_trim)
+        lin90_all = linearize_at(u90, eq90)
+        checked.append(lin90_all)
+        lin_all = Linearization(*(0.5 * (getattr(lin_all, k) + getattr(lin90_all, k)) for k in ("A", "B", "C", "D")),
+                                lin.y_trim)
+        lin_design = force_columns(lin_all)
     say("reducing")
     if gust_inputs or couple:
         # balanced on the outputs in units of their sensors' noise: in SI units the truncation keeps
@@ -565,10 +568,12 @@ def design_force(cfg: Config, progress=None) -> DesignResult:
         # the linear checks take the couple as the along-line split of the resultant: moving the
         # rings' half-difference, the aft pair makes rho / (1 + rho) of the force change
         share = fi.force_ratio / (1.0 + fi.force_ratio)
-        lin = Linearization(lin.A, lin.B + share * lin_all.B[:, 2:4], lin.C, lin.D + share * lin_all.D[:, 2:4],
-                            lin.y_trim)
-        checked = [lin]
+        checked = [Linearization(x.A, x.B[:, :2] + share * x.B[:, 2:4], x.C, x.D[:, :2] + share * x.D[:, 2:4],
+                                 x.y_trim) for x in checked]
+        lin = checked[0]
         B_check = B + share * gains.B_couple
+    else:
+        checked = [force_columns(x) for x in checked]
     full = control.sample_system(with_servo_lag(lin, sel, cfg.fins.servo_tau_s), dt, method="zoh")
     ctrl = observer_controller(A, B_check, Cm, Kf, Lall, dt)
     say("full-order check")
@@ -582,7 +587,7 @@ def design_force(cfg: Config, progress=None) -> DesignResult:
               "bryson_force_n": f_ref, "disturbance_tau_s": tau, "trim_fin_force_n": float(np.linalg.norm(
                   gains.allocation.trim_force) * fi.unit_n)}
     if rho_full >= 1.0:
-        raise RuntimeError(f"the controller destabilizes the full {lin.A.shape[0] + 2}-state linear plant with its "
+        raise SpilloverError(f"the controller destabilizes the full {lin.A.shape[0] + 2}-state linear plant with its "
                            f"servos (closed-loop spectral radius {rho_full:.4f} >= 1). Raise design.reduced_order "
                            f"or design.observer_input_noise_rad, or soften the weights")
     return DesignResult(gains, red, disc, np.asarray(cl_eig), margins, eq, u0, lin, checks)
@@ -630,11 +635,31 @@ def _gust_time_constant_s(cfg: Config) -> float:
     return L_m / fc.airspeed_mps
 
 
+class SpilloverError(RuntimeError):
+    """The reduced-order controller destabilizes the full linear plant (closed-loop spectral radius >= 1)."""
+
+
 def design(cfg: Config, progress=None) -> DesignResult:
-    """The design for ``cfg`` (a function of the config alone: campaigns may call it per grid point)."""
+    """The design for ``cfg`` (a function of the config alone: campaigns may call it per grid point).
+
+    The force design retries a spillover (:class:`SpilloverError`) with the reduction raised by 4
+    states, up to ``design.reduced_order_max``; ``checks["reduced_order"]`` is the order used.
+    """
     d = cfg.design
     if d.input == "force":
-        return design_force(cfg, progress)
+        order = d.reduced_order
+        while True:
+            try:
+                r = design_force(dataclasses.replace(cfg, design=dataclasses.replace(d, reduced_order=order)),
+                                 progress)
+            except SpilloverError as e:
+                if order + 4 > d.reduced_order_max:
+                    raise
+                (progress or (lambda m: None))(f"{e}; retrying with design.reduced_order = {order + 4}")
+                order += 4
+                continue
+            r.checks["reduced_order"] = order
+            return r
     say = progress or (lambda m: None)
     say("trimming")
     model, env, tab, u0, eq = trim(cfg)

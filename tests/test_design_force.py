@@ -140,3 +140,33 @@ def test_observer_input_noise_in_newtons_is_the_same_design_as_in_force_units(cf
     # and it matters: a fifth of the noise is another observer
     c = D.design(dataclasses.replace(cfg, design=dataclasses.replace(by_n, observer_input_noise_n=0.16 * unit)))
     assert max(float(np.max(np.abs(gc.L - ga.L))) for gc, ga in zip(c.gains.groups, a.gains.groups)) > 1e-3
+
+
+def test_a_spillover_is_retried_with_a_larger_reduction_up_to_the_limit(cfg, monkeypatch):
+    """design() raises the balanced reduction by 4 states per spillover (the full-order check's
+    SpilloverError), reports the order it used, and gives up past design.reduced_order_max."""
+    tried = []
+
+    class Result:
+        checks: dict
+
+    def fake(c, progress=None):
+        tried.append(c.design.reduced_order)
+        if c.design.reduced_order < 32:
+            raise D.SpilloverError("spectral radius 1.01 >= 1")
+        r = Result()
+        r.checks = {}
+        return r
+
+    monkeypatch.setattr(D, "design_force", fake)
+    d = dataclasses.replace(cfg.design, input="force", reduced_order=24, reduced_order_max=40)
+    r = D.design(dataclasses.replace(cfg, design=d))
+    assert tried == [24, 28, 32] and r.checks["reduced_order"] == 32
+    tried.clear()
+    with pytest.raises(D.SpilloverError):
+        D.design(dataclasses.replace(cfg, design=dataclasses.replace(d, reduced_order_max=30)))
+    assert tried == [24, 28]
+    tried.clear()
+    with pytest.raises(D.SpilloverError):  # reduced_order_max <= reduced_order: no retry
+        D.design(dataclasses.replace(cfg, design=dataclasses.replace(d, reduced_order_max=24)))
+    assert tried == [24]
