@@ -57,8 +57,23 @@ GROUPS = (
     ("att", ("pitch", "yaw"), ("rad", "rad"), 100.0, 0.05),
     ("imu", ("omega_z", "omega_y"), ("rad/s", "rad/s"), 200.0, 0.05),
 )
-# the observer's measurement noise, rms, in GROUPS order (m, m, rad, rad, rad/s, rad/s)
-MEASUREMENT_SIGMA = np.array([0.02, 0.02, math.radians(0.1), math.radians(0.1), 1e-3, 1e-3])
+
+
+def measurement_sigma(sensors) -> np.ndarray:
+    """(6,) rms of each measurement the observer takes, in GROUPS order (m, m, rad, rad, rad/s, rad/s),
+    from the sensor suite's parameters (``sensors``: :class:`plant.sensors.SensorParams`):
+
+    - DGPS: ``dgps.sigma_m`` per axis;
+    - attitude: ``ahrs.attitude_sigma_deg``;
+    - rates: the gyro's white noise at its sample rate and its turn-on bias, which the observer
+      has no state for, in quadrature: sqrt(N^2 f_s / 2 + b^2) (N the density, b the bias sigma).
+
+    A noise-free sensor keeps a floor (0.1 mm, 1e-5 rad, 1e-5 rad/s): the Kalman gain needs R > 0.
+    """
+    g = sensors.imu
+    gyro = math.radians(math.sqrt(g.gyro_noise_dps_per_rthz ** 2 * g.rate_hz / 2.0 + g.gyro_bias_sigma_dps ** 2))
+    sigma = np.array([sensors.dgps.sigma_m] * 2 + [math.radians(sensors.ahrs.attitude_sigma_deg)] * 2 + [gyro] * 2)
+    return np.maximum(sigma, np.array([1e-4, 1e-4, 1e-5, 1e-5, 1e-5, 1e-5]))
 
 
 def pair_force_ratio(tab) -> float:
@@ -526,7 +541,7 @@ def design_force(cfg: Config, progress=None) -> DesignResult:
     rows = {name: i for i, name in enumerate(OUTPUT_NAMES)}
     sel = [rows[m] for _, ms, _, _, _ in GROUPS for m in ms]
     Cm = np.hstack([Cd[sel], np.zeros((len(sel), n_d))])
-    meas_sigma = MEASUREMENT_SIGMA
+    meas_sigma = measurement_sigma(cfg.sensors)
     # the gust states in m/s: disturbance_sigma_n is the rms of the gust's force on the drogue
     sigma_d = d.disturbance_sigma_n / gust_force if gust_inputs else np.zeros(0)
     q_d = sigma_d ** 2 * (1.0 - a_d * a_d)
@@ -688,7 +703,7 @@ def design(cfg: Config, progress=None) -> DesignResult:
     rows = {name: i for i, name in enumerate(OUTPUT_NAMES)}
     sel = [rows[m] for _, ms, _, _, _ in GROUPS for m in ms]
     Cm = np.asarray(disc.C)[sel]
-    meas_sigma = MEASUREMENT_SIGMA
+    meas_sigma = measurement_sigma(cfg.sensors)
     # process noise: the disturbances act like an unknown fin input (0.05 rad rms per tick) plus a
     # little on every state
     G = np.hstack([np.eye(order), Bd])

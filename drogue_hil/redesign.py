@@ -24,7 +24,7 @@ NONLINEAR_CHECK_LIMIT_M = 0.05
 
 #: config sections a design depends on (the plant at trim, its sensors, the design's own keys); a
 #: campaign grid key under one of them gets a design per grid point
-DESIGN_SECTIONS = ("flight", "hose", "drogue", "fins", "design", "tanker", "wake")
+DESIGN_SECTIONS = ("flight", "hose", "drogue", "fins", "design", "tanker", "wake", "sensors")
 
 
 def nonlinear_check(cfg: Config) -> dict:

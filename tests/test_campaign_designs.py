@@ -32,6 +32,9 @@ def test_design_key_follows_what_the_design_reads():
                                                                                     intensity="light")))
     assert key != design_key(dataclasses.replace(cfg, fins=dataclasses.replace(cfg.fins, force_scale=1.5)))
     assert key != design_key(dataclasses.replace(cfg, design=dataclasses.replace(cfg.design, bryson_force_n=90.0)))
+    # the observer's measurement noise comes from the sensor suite
+    dgps = dataclasses.replace(cfg.sensors.dgps, sigma_m=0.05)
+    assert key != design_key(dataclasses.replace(cfg, sensors=dataclasses.replace(cfg.sensors, dgps=dgps)))
 
 
 @pytest.fixture(scope="module")

@@ -170,3 +170,23 @@ def test_a_spillover_is_retried_with_a_larger_reduction_up_to_the_limit(cfg, mon
     with pytest.raises(D.SpilloverError):  # reduced_order_max <= reduced_order: no retry
         D.design(dataclasses.replace(cfg, design=dataclasses.replace(d, reduced_order_max=24)))
     assert tried == [24]
+
+
+def test_the_observer_takes_its_measurement_noise_from_the_sensor_suite(cfg):
+    s = cfg.sensors
+    sig = D.measurement_sigma(s)
+    # DGPS 2 cm, attitude 0.1 deg, gyro 0.005 deg/s/sqrt(Hz) at 200 Hz (0.05 deg/s) with its
+    # 0.1 deg/s turn-on bias in quadrature: 0.1118 deg/s
+    assert sig == pytest.approx([0.02, 0.02, math.radians(0.1), math.radians(0.1),
+                                 math.radians(0.1118034), math.radians(0.1118034)], rel=1e-6)
+    noisier = dataclasses.replace(s, dgps=dataclasses.replace(s.dgps, sigma_m=0.05),
+                                  imu=dataclasses.replace(s.imu, gyro_bias_sigma_dps=0.0))
+    assert D.measurement_sigma(noisier)[:2] == pytest.approx([0.05, 0.05])
+    assert D.measurement_sigma(noisier)[4] == pytest.approx(math.radians(0.05), rel=1e-9)
+    perfect = dataclasses.replace(s, dgps=dataclasses.replace(s.dgps, sigma_m=0.0))
+    assert D.measurement_sigma(perfect)[:2] == pytest.approx([1e-4, 1e-4])  # the Kalman floor
+    # a noisier DGPS is trusted less: the position rows of the DGPS gain shrink
+    a = D.design(cfg)
+    b = D.design(dataclasses.replace(cfg, sensors=noisier))
+    la, lb = (next(g.L for g in r.gains.groups if g.name == "dgps") for r in (a, b))
+    assert np.linalg.norm(lb) < 0.8 * np.linalg.norm(la)
