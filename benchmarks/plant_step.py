@@ -29,7 +29,7 @@ from drogue_hil.assembly import environment_from_config, model_from_config  # no
 from drogue_hil.config import CONFIG_DIR, load_config  # noqa: E402
 from plant.equilibrium import solve_equilibrium  # noqa: E402
 from plant.actuators import plant_steps  # noqa: E402
-from plant.model import make_work, unpack_state  # noqa: E402
+from plant.model import make_work, quaternion_offset, unpack_state  # noqa: E402
 
 
 def realtime_factor(segments: int, sim_s: float, repeats: int = 3) -> tuple[float, float, int]:
@@ -43,12 +43,12 @@ def realtime_factor(segments: int, sim_s: float, repeats: int = 3) -> tuple[floa
     dt_ns = cfg.integration.dt_ns
     steps = int(round(sim_s * 1e9 / dt_ns))
     args = (model, env, np.zeros(6), make_work(model.n), np.zeros((5, y0.size)))
-    plant_steps(y0.copy(), 0, dt_ns, 2, 6 * model.n, *args)  # compile / load cache
+    plant_steps(y0.copy(), 0, dt_ns, 2, quaternion_offset(model.n), *args)  # compile / load cache
     best = float("inf")
     for _ in range(repeats):
         y = y0.copy()
         t0 = time.perf_counter()
-        plant_steps(y, 0, dt_ns, steps, 6 * model.n, *args)
+        plant_steps(y, 0, dt_ns, steps, quaternion_offset(model.n), *args)
         best = min(best, time.perf_counter() - t0)
         assert np.all(np.isfinite(y))
     return sim_s / best, best, 4 * steps  # RK4: four evaluations per step

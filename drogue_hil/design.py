@@ -40,7 +40,7 @@ from plant.drogue import dcm_from_quat, quat_to_euler
 from plant.dynamics import rhs
 from plant.equilibrium import Equilibrium, solve_equilibrium
 from plant.fins.table import fin_coefficients
-from plant.model import make_work
+from plant.model import StateLayout, make_work
 
 from .assembly import fin_function, trim
 from .config import Config, config_relative
@@ -153,13 +153,15 @@ def linearize(model, env, tab, u0: np.ndarray, eq: Equilibrium, eps: float = 1e-
     q_eq = eq.q_TB.copy()
     C_TB = np.zeros((3, 3))
     _, pitch0, yaw0 = quat_to_euler(q_eq)
-    nz = 6 * n + 4
+    lay = StateLayout(n)
+    h = lay.hose.stop  # z: the hose's positions and velocities (6n), then the drogue's pitch and yaw
+    nz = h + 4         # rotations from the equilibrium and its pitch and yaw rates
 
     def to_state(z):
         y = y_eq.copy()
-        y[: 6 * n] += z[: 6 * n]
-        y[6 * n: 6 * n + 4] = _small_rotation_quat(q_eq, z[6 * n], z[6 * n + 1])
-        y[6 * n + 4:] = (0.0, z[6 * n + 2], z[6 * n + 3])
+        y[lay.hose] += z[:h]
+        y[lay.quaternion] = _small_rotation_quat(q_eq, z[h], z[h + 1])
+        y[lay.body_rates] = (0.0, z[h + 2], z[h + 3])
         return y
 
     def evaluate(z, u):
@@ -170,20 +172,21 @@ def linearize(model, env, tab, u0: np.ndarray, eq: Equilibrium, eps: float = 1e-
         rhs(0.0, y, ydot, model, env, np.zeros(6), work)  # alpha, beta of this state
         fin = fins(work.alpha_beta[0], work.alpha_beta[1], u)
         rhs(0.0, y, ydot, model, env, fin, work)
+        w, wdot = y[lay.body_rates], ydot[lay.body_rates]
         zdot = np.empty(nz)
-        zdot[: 6 * n] = ydot[: 6 * n]
-        zdot[6 * n] = y[6 * n + 5]      # d(pitch rotation)/dt = q at first order
-        zdot[6 * n + 1] = y[6 * n + 6]  # d(yaw rotation)/dt = r
-        zdot[6 * n + 2] = ydot[6 * n + 5]
-        zdot[6 * n + 3] = ydot[6 * n + 6]
-        dcm_from_quat(y[6 * n: 6 * n + 4], C_TB)
-        a_T = ydot[3 * n + 3 * (n - 1): 3 * n + 3 * n]
+        zdot[:h] = ydot[lay.hose]
+        zdot[h] = w[1]      # d(pitch rotation)/dt = q at first order
+        zdot[h + 1] = w[2]  # d(yaw rotation)/dt = r
+        zdot[h + 2] = wdot[1]
+        zdot[h + 3] = wdot[2]
+        dcm_from_quat(y[lay.quaternion], C_TB)
+        a_T = ydot[lay.drogue_velocity]
         f_B = C_TB.T @ (a_T - np.array([0.0, 0.0, model.g]))
-        _, pitch, yaw = quat_to_euler(y[6 * n: 6 * n + 4])
-        P_n = y[3 * (n - 1): 3 * n]
-        V_n = y[3 * n + 3 * (n - 1): 6 * n]
+        _, pitch, yaw = quat_to_euler(y[lay.quaternion])
+        P_n = y[lay.drogue_position]
+        V_n = y[lay.drogue_velocity]
         out = np.array([P_n[1], P_n[2], V_n[1], V_n[2], work.alpha_beta[0], work.alpha_beta[1],
-                        y[6 * n + 6], y[6 * n + 5], pitch, yaw, f_B[1], f_B[2]])
+                        w[2], w[1], pitch, yaw, f_B[1], f_B[2]])
         return zdot, out
 
     z0 = np.zeros(nz)

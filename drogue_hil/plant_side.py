@@ -28,6 +28,7 @@ from plant.actuators import make_actuators
 from plant.environment import ON_BOW, ON_HELD, hold_steady_fields, receiver_position
 from plant.faults import RINGS, FaultPlan, window
 from plant.fins.servo import ServoParams
+from plant.model import StateLayout
 from plant.plant import Plant
 from plant.sensors import SensorParams, SensorSuite, SensorTruth
 from telemetry.metrics import deviation_metrics, trajectory_digest
@@ -283,7 +284,7 @@ class PlantSide:
 
     def _record(self) -> None:
         plant, n = self.plant, self.setup.model.n
-        p = plant.y[3 * (n - 1): 3 * n].copy()
+        p = plant.y[StateLayout(n).drogue_position].copy()
         se = self.series
         se.t_s.append(plant.t_ns * 1e-9)
         se.p_D_T.append(p)

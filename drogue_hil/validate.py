@@ -155,7 +155,7 @@ def frequency_responses(cfg: Config, omega_rad_s) -> dict:
     from plant.dynamics import rhs
     from plant.environment import make_environment
     from plant.equilibrium import solve_equilibrium
-    from plant.model import make_work
+    from plant.model import StateLayout, drogue_offset, make_work
 
     from .assembly import fin_function, load_fin_table, model_from_config, trim_angles
     from .design import linearize
@@ -186,11 +186,15 @@ def frequency_responses(cfg: Config, omega_rad_s) -> dict:
         rhs(0.0, y_eq, ydot, model, env, fin, w)
         return ydot
 
+    lay = StateLayout(n)
+
     def to_z(ydot):
+        """ydot in linearize's coordinates (hose, pitch and yaw rotation, their rates), at rest."""
+        h = lay.hose.stop
         z = np.empty(nz)
-        z[: 6 * n] = ydot[: 6 * n]
-        z[6 * n], z[6 * n + 1] = 0.0, 0.0
-        z[6 * n + 2], z[6 * n + 3] = ydot[6 * n + 5], ydot[6 * n + 6]
+        z[:h] = ydot[lay.hose]
+        z[h], z[h + 1] = 0.0, 0.0
+        z[h + 2], z[h + 3] = ydot[lay.body_rates][1:]
         return z
 
     cols = {}
@@ -209,7 +213,7 @@ def frequency_responses(cfg: Config, omega_rad_s) -> dict:
         cols[f"fin_{name}"] = to_z(_rhs_column(force, 1.0))
     omega = np.asarray(omega_rad_s, dtype=float)
     A = lin.A
-    iy, iz = 3 * (n - 1) + 1, 3 * (n - 1) + 2
+    iy, iz = drogue_offset(n) + 1, drogue_offset(n) + 2  # the drogue's y and z in z (positions come first)
     H = {}
     eye = np.eye(nz)
     for name, b in cols.items():

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import signal
 import sys
 import threading
@@ -43,17 +44,21 @@ def main(argv: list[str] | None = None) -> int:
     except (TransportError, ValueError) as e:
         print(f"drogue-hil router: {e}", file=sys.stderr)
         return 2
-    stop = threading.Event()
+    # the handler only appends to a list: it takes no lock, so it cannot deadlock against the main
+    # thread whatever that thread holds when the signal arrives (Event.set takes the event's lock)
+    stopping: list[int] = []
     previous = {}
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
-            previous[sig] = signal.signal(sig, lambda *_: stop.set())
+            previous[sig] = signal.signal(sig, lambda signum, _frame: stopping.append(signum))
     t0 = time.monotonic()
+    end = math.inf if args.duration is None else t0 + args.duration
     zid = str(s.zid())
     try:
         # Human line on stderr, so that --json keeps stdout to the one summary object.
         print(f"router {zid} listening on {', '.join(listen)}", file=sys.stderr, flush=True)
-        stop.wait(args.duration)
+        while not stopping and (now := time.monotonic()) < end:
+            time.sleep(min(0.05, end - now))  # a signal is seen within 50 ms
         summary = {"router": zid, "listen": listen, "connect": args.connect,
                    "uptime_s": round(time.monotonic() - t0, 3),
                    "routers": len(s.info.routers_zid()), "peers": len(s.info.peers_zid())}

@@ -27,6 +27,7 @@ from .fins.servo import servo_step_rings
 from .fins.table import FinTableArrays, fin_coefficients
 from .integrator import rk4_combine, rk4_stage_state
 from .jit import borrowing_kernel, inline_kernel
+from .model import drogue_offset, quaternion_offset, rate_offset, velocity_offset
 
 # The right-hand side inlined at the numba-IR level, for the one call site in the stepping loop of
 # :func:`advance_with_fins`. Called instead, each stage passed its ~90 arrays by value through the
@@ -123,12 +124,13 @@ def _sample_motion(t_ns, y, model, env, fin_coef, work, stages, row):
     """
     n = model.n
     rhs(t_ns * 1e-9, y, stages[0], model, env, fin_coef, work)
+    ip, iq, iw = drogue_offset(n), quaternion_offset(n), rate_offset(n)
     for k in range(3):
-        row[k] = y[3 * n - 3 + k]
+        row[k] = y[ip + k]
         row[3 + k] = work.A[n, k]
-        row[10 + k] = y[6 * n + 4 + k]
+        row[10 + k] = y[iw + k]
     for k in range(4):
-        row[6 + k] = y[6 * n + k]
+        row[6 + k] = y[iq + k]
 
 
 #: Columns of a motion row of :func:`advance_with_fins`: p_D_T, a_D_T, q_TB, w_B.
@@ -166,7 +168,7 @@ def advance_with_fins(y, t_ns, dt_ns, n_steps, quat_index, model, env, fin_coef,
         if env.on[ON_HELD] != 0:
             for i in range(n):
                 for k in range(3):
-                    work.P[i + 1, k] = y[3 * i + k] + h * y[3 * n + 3 * i + k]
+                    work.P[i + 1, k] = y[3 * i + k] + h * y[velocity_offset(n) + 3 * i + k]
             work.out_of_mesh[0] += sample_steady_fields(env, t + h, work.P, work.hints)
         f0 = act.angle_rad[0]
         a0 = act.angle_rad[1]

@@ -13,6 +13,7 @@ from .jit import borrowing_kernel, kernel
 from .drogue import aero_loads, dcm_from_quat, quat_derivative, rigid_body_rate_derivative
 from .environment import air_velocity, drogue_air_velocity
 from .hose import link_geometry_and_drag, node_accelerations, node_forces, solve_tensions
+from .model import quaternion_offset, rate_offset, velocity_offset
 
 
 @borrowing_kernel
@@ -33,6 +34,7 @@ def rhs(t_s, y, ydot, model, env, fin_coef, work):
     ``work`` (the tension solve's scratch) and ``A`` serve them as scratch before the tension solve.
     """
     n = model.n
+    iv, iq, iw = velocity_offset(n), quaternion_offset(n), rate_offset(n)
     P, V, W, F = work.P, work.V, work.W, work.F
     for k in range(3):
         P[0, k] = model.p0_T[k]
@@ -40,14 +42,14 @@ def rhs(t_s, y, ydot, model, env, fin_coef, work):
     for i in range(n):
         for k in range(3):
             P[i + 1, k] = y[3 * i + k]
-            V[i + 1, k] = y[3 * n + 3 * i + k]
+            V[i + 1, k] = y[iv + 3 * i + k]
     work.out_of_mesh[0] += air_velocity(env, t_s, P, work.hints, W)
     link_geometry_and_drag(P, V, W, model.drag_on, model.d_outer, model.rho, model.nu, model.cd_fixed,
                            model.cf_fixed, work.r, work.length, work.nhat, work.D,
                            work.sub, work.sup, work.rhs, work.diag)
 
-    q = y[6 * n: 6 * n + 4]
-    w_B = y[6 * n + 4: 6 * n + 7]
+    q = y[iq: iq + 4]
+    w_B = y[iw: iw + 3]
     dcm_from_quat(q, work.C_TB)
     drogue_air_velocity(env, t_s, P, W, work.v_rel_T)
     for k in range(3):
@@ -62,13 +64,13 @@ def rhs(t_s, y, ydot, model, env, fin_coef, work):
                    model.bg_omega, model.bg_zeta, work.sub, work.diag, work.sup, work.rhs, work.tension)
     node_accelerations(F, work.tension, work.nhat, model.m_inv, work.A)
 
-    for i in range(3 * n):
-        ydot[i] = y[3 * n + i]  # P' = V
+    for i in range(iv):
+        ydot[i] = y[iv + i]  # P' = V
     for i in range(n):
         for k in range(3):
-            ydot[3 * n + 3 * i + k] = work.A[i + 1, k]
-    quat_derivative(q, w_B, ydot[6 * n: 6 * n + 4])
-    rigid_body_rate_derivative(w_B, work.M_aero_B, model.inertia, ydot[6 * n + 4: 6 * n + 7])
+            ydot[iv + 3 * i + k] = work.A[i + 1, k]
+    quat_derivative(q, w_B, ydot[iq: iq + 4])
+    rigid_body_rate_derivative(w_B, work.M_aero_B, model.inertia, ydot[iw: iw + 3])
 
 
 @kernel
@@ -99,9 +101,10 @@ def mechanical_energy(y, model):
     e = 0.0
     for i in range(n):
         m = model.m_node[i + 1]
-        vx, vy, vz = y[3 * n + 3 * i], y[3 * n + 3 * i + 1], y[3 * n + 3 * i + 2]
+        iv = velocity_offset(n) + 3 * i
+        vx, vy, vz = y[iv], y[iv + 1], y[iv + 2]
         e += 0.5 * m * (vx * vx + vy * vy + vz * vz) - m * model.g * y[3 * i + 2]
-    w = y[6 * n + 4: 6 * n + 7]
+    w = y[rate_offset(n): rate_offset(n) + 3]
     for k in range(3):
         e += 0.5 * model.inertia[k] * w[k] * w[k]
     return e

@@ -27,7 +27,7 @@ from .drogue import AERO_COEFFICIENTS, aero_loads, dcm_from_quat, quat_from_eule
 from .dynamics import rhs
 from .environment import air_velocity, drogue_air_velocity
 from .hose import bending_forces, link_drag
-from .model import HoseDrogueModel, make_work, pack_state
+from .model import HoseDrogueModel, StateLayout, make_work, pack_state
 
 FinCoefFn = Callable[[float, float], np.ndarray]
 
@@ -218,20 +218,22 @@ def solve_equilibrium(
 def _polish(model, env, t_s, fin_coef_fn, P, q_TB, iterations, shot_converged) -> Equilibrium:
     """Newton on the dynamic model's accelerations at rest (see module notes)."""
     n = model.n
+    lay = StateLayout(n)
+    m = 3 * n  # the unknowns x: the node positions (3n), then the drogue's pitch and yaw offsets
     work = make_work(n)
     y = pack_state(P[1:], np.zeros((n, 3)), q_TB, np.zeros(3))
     ydot = np.zeros_like(y)
     _, pitch0, yaw0 = quat_to_euler(q_TB)
-    scale = np.full(3 * n + 2, 1.0)
+    scale = np.full(m + 2, 1.0)
 
     def residual(x):
-        y[: 3 * n] = x[: 3 * n]
-        y[6 * n: 6 * n + 4] = quat_from_euler(0.0, pitch0 + x[3 * n], yaw0 + x[3 * n + 1])
+        y[lay.positions] = x[:m]
+        y[lay.quaternion] = quat_from_euler(0.0, pitch0 + x[m], yaw0 + x[m + 1])
         fin = np.asarray(fin_coef_fn(work.alpha_beta[0], work.alpha_beta[1]), dtype=float)
         rhs(t_s, y, ydot, model, env, fin, work)
-        r = np.empty(3 * n + 2)
-        r[: 3 * n] = ydot[3 * n: 6 * n]
-        r[3 * n:] = ydot[6 * n + 5: 6 * n + 7]
+        r = np.empty(m + 2)
+        r[:m] = ydot[lay.velocities]  # the node accelerations
+        r[m:] = ydot[lay.body_rates][1:]  # q', r'
         return r * scale
 
     x0 = np.concatenate([P[1:].ravel(), [0.0, 0.0]])
@@ -239,12 +241,12 @@ def _polish(model, env, t_s, fin_coef_fn, P, q_TB, iterations, shot_converged) -
     sol = root(residual, x0, method="hybr", options={"xtol": 1e-13})
     x = sol.x if np.max(np.abs(residual(sol.x))) <= np.max(np.abs(residual(x0))) else x0
     r = residual(x)
-    acc = r[: 3 * n].reshape(n, 3)
+    acc = r[:m].reshape(n, 3)
     res = float(np.max(np.linalg.norm(acc, axis=1)))
     P = P.copy()
-    P[1:] = x[: 3 * n].reshape(n, 3)
-    q = y[6 * n: 6 * n + 4].copy()
-    converged = bool(res < 1e-6 and np.max(np.abs(r[3 * n:])) < 1e-6)
+    P[1:] = x[:m].reshape(n, 3)
+    q = y[lay.quaternion].copy()
+    converged = bool(res < 1e-6 and np.max(np.abs(r[m:])) < 1e-6)
     return Equilibrium(P_T=P, q_TB=q, tension_n=work.tension.copy(), alpha_rad=float(work.alpha_beta[0]),
                        beta_rad=float(work.alpha_beta[1]), residual_mps2=res, converged=converged,
                        iterations=iterations)

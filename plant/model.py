@@ -10,6 +10,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+from numba.extending import register_jitable
 
 from .drogue import N_COEF
 from .hose import lumped_masses, second_moment_of_area
@@ -69,7 +70,82 @@ class Work(NamedTuple):
 
 
 def state_size(n: int) -> int:
+    """Length of the state vector for ``n`` links: 6n + 7."""
     return 6 * n + 7
+
+
+# Where each part of the state vector lives (n links): the first index of each block, callable from
+# Python and from compiled kernels (numba compiles them into the caller). Node i (1..n) has its
+# position at y[3 (i - 1) + k] and its velocity at y[velocity_offset(n) + 3 (i - 1) + k], k = x, y, z.
+
+@register_jitable
+def velocity_offset(n: int) -> int:
+    """First index of the node velocities V_1..V_n (3n, m/s, tanker axes): 3n."""
+    return 3 * n
+
+
+@register_jitable
+def quaternion_offset(n: int) -> int:
+    """First index of the drogue's attitude quaternion q_TB (4): 6n."""
+    return 6 * n
+
+
+@register_jitable
+def rate_offset(n: int) -> int:
+    """First index of the drogue's body rates w_B (3, rad/s; p, q, r): 6n + 4."""
+    return 6 * n + 4
+
+
+@register_jitable
+def drogue_offset(n: int) -> int:
+    """First index of the drogue's (node n's) position (3, m, tanker axes): 3n - 3; its velocity
+    starts at ``velocity_offset(n) + drogue_offset(n)``."""
+    return 3 * n - 3
+
+
+class StateLayout(NamedTuple):
+    """Slices of the state vector y for ``n`` links (the offsets above, as slices)."""
+
+    n: int
+
+    @property
+    def size(self) -> int:
+        return state_size(self.n)
+
+    @property
+    def positions(self) -> slice:
+        """P_1..P_n, (3n,) m, tanker axes."""
+        return slice(0, velocity_offset(self.n))
+
+    @property
+    def velocities(self) -> slice:
+        """V_1..V_n, (3n,) m/s, tanker axes."""
+        return slice(velocity_offset(self.n), quaternion_offset(self.n))
+
+    @property
+    def hose(self) -> slice:
+        """Positions and velocities together, (6n,)."""
+        return slice(0, quaternion_offset(self.n))
+
+    @property
+    def quaternion(self) -> slice:
+        """q_TB, (4,)."""
+        return slice(quaternion_offset(self.n), rate_offset(self.n))
+
+    @property
+    def body_rates(self) -> slice:
+        """w_B = (p, q, r), (3,) rad/s."""
+        return slice(rate_offset(self.n), state_size(self.n))
+
+    @property
+    def drogue_position(self) -> slice:
+        """P_n, (3,) m, tanker axes."""
+        return slice(drogue_offset(self.n), velocity_offset(self.n))
+
+    @property
+    def drogue_velocity(self) -> slice:
+        """V_n, (3,) m/s, tanker axes."""
+        return slice(velocity_offset(self.n) + drogue_offset(self.n), quaternion_offset(self.n))
 
 
 def make_work(n: int) -> Work:
@@ -152,8 +228,5 @@ def pack_state(P_T: np.ndarray, V_T: np.ndarray, q_TB: np.ndarray, w_B: np.ndarr
 
 def unpack_state(y: np.ndarray, n: int):
     """Views (P (n,3), V (n,3), q_TB (4,), w_B (3,)) into a state vector."""
-    P = y[: 3 * n].reshape(n, 3)
-    V = y[3 * n: 6 * n].reshape(n, 3)
-    q = y[6 * n: 6 * n + 4]
-    w = y[6 * n + 4: 6 * n + 7]
-    return P, V, q, w
+    s = StateLayout(n)
+    return y[s.positions].reshape(n, 3), y[s.velocities].reshape(n, 3), y[s.quaternion], y[s.body_rates]

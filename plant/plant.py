@@ -16,7 +16,7 @@ from .environment import ON_GUST, ON_GUST_DROGUE_ONLY, ON_HELD, sample_steady_fi
 from .fins.table import fin_coefficients
 from .turbulence import gust_at
 from .dynamics import link_length_error, rhs
-from .model import HoseDrogueModel, Work, make_work, unpack_state
+from .model import HoseDrogueModel, StateLayout, Work, make_work, quaternion_offset, unpack_state
 
 
 @dataclass(frozen=True)
@@ -71,16 +71,16 @@ class Plant:
         self._ydot = np.zeros_like(self.y)
         self._stages = np.zeros((5, self.y.size))
         self._args = (model, env, self.fin_coef, self.work)
-        self._quat_index = 6 * model.n
+        layout = StateLayout(model.n)
+        self._quat_index = quaternion_offset(model.n)
         self._advance_with_fins = advance_with_fins
         self._motion = np.zeros((1, MOTION_COLUMNS))  # rows of advance_sampled, grown when needed
-        n = model.n
         # views into the state and the last evaluation: valid for the plant's life (both arrays
         # are only ever written in place)
-        self._drogue_motion = (self.y[3 * n - 3: 3 * n], self.work.A[n], self.y[6 * n: 6 * n + 4],
-                               self.y[6 * n + 4: 6 * n + 7])
+        self._drogue_motion = (self.y[layout.drogue_position], self.work.A[model.n], self.y[layout.quaternion],
+                               self.y[layout.body_rates])
         if env.on[ON_HELD]:
-            self.work.P[1:] = self.y[: 3 * model.n].reshape(model.n, 3)
+            self.work.P[1:] = self.y[layout.positions].reshape(model.n, 3)
             self.work.P[0] = model.p0_T
             self.work.out_of_mesh[0] += sample_steady_fields(env, self.t_ns * 1e-9, self.work.P, self.work.hints)
         self._refresh()
@@ -89,7 +89,7 @@ class Plant:
             fin_coefficients(actuators.table, self.work.alpha_beta[0], self.work.alpha_beta[1],
                              actuators.angle_rad[0], actuators.angle_rad[1], self.fin_coef)
             self._refresh()
-            advance_with_fins(self.y.copy(), self.t_ns, self.dt_ns, 0, 6 * model.n, model, env, self.fin_coef,
+            advance_with_fins(self.y.copy(), self.t_ns, self.dt_ns, 0, self._quat_index, model, env, self.fin_coef,
                               make_work(model.n), actuators, self._stages.copy(), _NO_SAMPLING_NS,
                               self._motion)  # compile now
             self._advance_with_fins = _exact_overload(
@@ -109,7 +109,7 @@ class Plant:
         if self.actuators is None:
             if self.env.on[ON_HELD]:
                 raise ValueError("steady fields held per step need the actuator path (Plant with actuators)")
-            t_ns = plant_steps(self.y, self.t_ns, self.dt_ns, int(n_steps), 6 * self.model.n,
+            t_ns = plant_steps(self.y, self.t_ns, self.dt_ns, int(n_steps), self._quat_index,
                                self.model, self.env, self.fin_coef, self.work, self._stages)
         else:
             t_ns = self._advance_with_fins(self.y, self.t_ns, self.dt_ns, int(n_steps), self._quat_index,
