@@ -21,8 +21,7 @@ away from 0 and pi where the map loses rank. A request beyond the reachable ring
 the largest (or smallest) resultant in its direction. Near trim the allocation is the identity
 to first order, so the linear design and its margins are unchanged; what changes is the large
 signal: the ring travel is no longer clipped at the limit of the linearization (45 deg), and the
-whole force disc is reachable (about 3x the force the clipped law could use, measured on the
-bow-wave scenario).
+whole force disc is reachable.
 
 The observer must see what the fins actually did: after the rate limiter, the applied angles
 map back to the *equivalent* linear input du_eq = J^{-1} (F(u) - F_0), which is what the

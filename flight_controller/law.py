@@ -775,10 +775,10 @@ class FixedLaw:
     def warm(self) -> None:
         """Run the compiled ingest and tick once on scratch copies of the state; changes nothing.
 
-        After a controller period asleep, the caches no longer hold the law's code and gains:
-        measured here, a tick right after an 8 ms sleep takes ~210 us instead of ~20 us. A
-        realtime loop calls this a little before its deadline, off the critical path, so that the
-        real tick finds them warm.
+        After a controller period asleep, the caches no longer hold the law's code and gains (a
+        cold tick takes several times a warm one: docs/status.md, Performance). A realtime loop
+        calls this a little before its deadline, off the critical path, so that the real tick
+        finds them warm.
         """
         core = self.core
         if not core._compiled:

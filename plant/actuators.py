@@ -25,15 +25,13 @@ from .dynamics import rhs
 from .environment import ON_HELD, sample_steady_fields
 from .fins.servo import servo_step_rings
 from .fins.table import FinTableArrays, fin_coefficients
-from .integrator import rk4_combine, rk4_stage_state
+from .integrator import rk4_after_stage, rk4_combine, rk4_stage_input, rk4_stage_time
 from .jit import borrowing_kernel, inline_kernel
 from .model import drogue_offset, quaternion_offset, rate_offset, velocity_offset
 
 # The right-hand side inlined at the numba-IR level, for the one call site in the stepping loop of
-# :func:`advance_with_fins`. Called instead, each stage passed its ~90 arrays by value through the
-# stack, and whether LLVM inlined the call depended on unrelated edits: one more array in ``Work``
-# cost every step 10-20 %. Measured (``benchmarks/plant_disturbed.py``): combined 168-185x -> 192-198x,
-# freestream 270-305x -> 333x.
+# :func:`advance_with_fins`. Called instead, each stage passes its ~90 arrays by value through the
+# stack, and whether LLVM inlines the call depends on unrelated edits (docs/status.md, Performance).
 _rhs_inline = inline_kernel(rhs.py_func)
 
 _TWO_PI = 2.0 * math.pi
@@ -86,22 +84,13 @@ def rk4_step(y, t_ns, dt_ns, quat_index, model, env, fin_coef, work, stages):
 
     ``stages`` (5, N) is scratch for k1..k4 and the stage state.
     """
-    k1, k2, k3, k4, yt = stages[0], stages[1], stages[2], stages[3], stages[4]
     dt = dt_ns * 1e-9
     t = t_ns * 1e-9
     for stage in range(4):  # one inlined right-hand side (see ``_rhs_inline``)
-        if stage == 0:
-            t_stage, y_stage = t, y
-        elif stage == 3:
-            t_stage, y_stage = t + dt, yt
-        else:
-            t_stage, y_stage = t + 0.5 * dt, yt
-        _rhs_inline(t_stage, y_stage, stages[stage], model, env, fin_coef, work)
-        if stage < 2:
-            rk4_stage_state(y, stages[stage], 0.5 * dt, yt)
-        elif stage == 2:
-            rk4_stage_state(y, k3, dt, yt)
-    rk4_combine(y, k1, k2, k3, k4, dt, quat_index)
+        _rhs_inline(rk4_stage_time(stage, t, dt), rk4_stage_input(stage, y, stages), stages[stage], model, env,
+                    fin_coef, work)
+        rk4_after_stage(stage, y, stages, dt)
+    rk4_combine(y, stages[0], stages[1], stages[2], stages[3], dt, quat_index)
     return t_ns + dt_ns
 
 
@@ -160,7 +149,6 @@ def advance_with_fins(y, t_ns, dt_ns, n_steps, quat_index, model, env, fin_coef,
     dt = dt_ns * 1e-9
     h = 0.5 * dt
     n = model.n
-    k1, k2, k3, k4, yt = stages[0], stages[1], stages[2], stages[3], stages[4]
     mid = act.alpha_beta_mid_rad
     rows = 0
     for s in range(n_steps):
@@ -186,23 +174,14 @@ def advance_with_fins(y, t_ns, dt_ns, n_steps, quat_index, model, env, fin_coef,
         # stages loop around one inlined right-hand side (see ``_rhs_inline``; inlined at all four
         # sites the kernel took two minutes to compile).
         for stage in range(4):
-            if stage == 0:
-                t_stage, y_stage = t, y
-            elif stage == 3:
-                t_stage, y_stage = t + dt, yt
-            else:
-                t_stage, y_stage = t + h, yt
-            _rhs_inline(t_stage, y_stage, stages[stage], model, env, fin_coef, work)
-            if stage == 0:
-                rk4_stage_state(y, k1, h, yt)
-            elif stage == 1:
+            _rhs_inline(rk4_stage_time(stage, t, dt), rk4_stage_input(stage, y, stages), stages[stage], model,
+                        env, fin_coef, work)
+            if stage == 1:
                 for c in range(2):
                     mid[1, c] = mid[0, c]
                     mid[0, c] = work.alpha_beta[c]
-                rk4_stage_state(y, k2, h, yt)
-            elif stage == 2:
-                rk4_stage_state(y, k3, dt, yt)
-        rk4_combine(y, k1, k2, k3, k4, dt, quat_index)
+            rk4_after_stage(stage, y, stages, dt)
+        rk4_combine(y, stages[0], stages[1], stages[2], stages[3], dt, quat_index)
         t_ns += dt_ns
         if s + 1 < n_steps and t_ns % every_ns == 0:
             _sample_motion(t_ns, y, model, env, fin_coef, work, stages, motion[rows])

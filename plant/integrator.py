@@ -47,34 +47,51 @@ def rk4_steps(f, y, t_ns, dt_ns, n_steps, quat_index, args):
 @njit(_nrt=False)
 def _rk4_loop(f, y, t_ns, dt_ns, n_steps, quat_index, args, stages):
     """The stepping loop of :func:`rk4_steps`; ``stages`` : (5, N) scratch (k1..k4, y_trial)."""
-    N = y.shape[0]
-    k1 = stages[0]
-    k2 = stages[1]
-    k3 = stages[2]
-    k4 = stages[3]
-    yt = stages[4]
     dt = dt_ns * 1e-9
     for _ in range(n_steps):
         t = t_ns * 1e-9
-        f(t, y, k1, *args)
-        for i in range(N):
-            yt[i] = y[i] + 0.5 * dt * k1[i]
-        f(t + 0.5 * dt, yt, k2, *args)
-        for i in range(N):
-            yt[i] = y[i] + 0.5 * dt * k2[i]
-        f(t + 0.5 * dt, yt, k3, *args)
-        for i in range(N):
-            yt[i] = y[i] + dt * k3[i]
-        f(t + dt, yt, k4, *args)
-        for i in range(N):
-            y[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-        _normalize_quaternion(y, quat_index)
+        for stage in range(4):
+            f(rk4_stage_time(stage, t, dt), rk4_stage_input(stage, y, stages), stages[stage], *args)
+            rk4_after_stage(stage, y, stages, dt)
+        rk4_combine(y, stages[0], stages[1], stages[2], stages[3], dt, quat_index)
         t_ns += dt_ns
     return t_ns
 
 
-# Stage arithmetic of the same scheme, for steppers bound to one right-hand side. Binding the
-# right-hand side at compile time (instead of passing it as an argument) lets numba cache them.
+# The scheme in pieces, for steppers bound to one right-hand side (binding it at compile time,
+# instead of passing it as an argument, lets numba cache them). A step is
+#     for stage in range(4):
+#         f(rk4_stage_time(stage, t, dt), rk4_stage_input(stage, y, stages), stages[stage])
+#         rk4_after_stage(stage, y, stages, dt)
+#     rk4_combine(y, stages[0], stages[1], stages[2], stages[3], dt, quat_index)
+# with ``stages`` (5, N): k1..k4 and the stage state.
+@njit(cache=True)
+def rk4_stage_time(stage, t, dt):
+    """Time of RK4 stage 0..3, s: t, t + dt/2, t + dt/2, t + dt."""
+    if stage == 0:
+        return t
+    if stage == 3:
+        return t + dt
+    return t + 0.5 * dt
+
+
+# inlined at the numba-IR level: it returns a view of ``stages``, which a compiled call without
+# reference counting (the steppers') may not
+@njit(cache=True, inline="always")
+def rk4_stage_input(stage, y, stages):
+    """State at which stage 0..3 is evaluated: y itself, then the stage state ``stages[4]``."""
+    return y if stage == 0 else stages[4]
+
+
+@njit(cache=True)
+def rk4_after_stage(stage, y, stages, dt):
+    """The next stage's state from stage ``stage``'s slope: y + dt/2 k1, y + dt/2 k2, y + dt k3."""
+    if stage < 2:
+        rk4_stage_state(y, stages[stage], 0.5 * dt, stages[4])
+    elif stage == 2:
+        rk4_stage_state(y, stages[2], dt, stages[4])
+
+
 @njit(cache=True)
 def rk4_stage_state(y, k, h, out):
     """out = y + h k (the state at which the next stage is evaluated)."""

@@ -4,8 +4,8 @@ No fast-math: IEEE semantics, so a run is reproducible bit for bit in every proc
 fast-math flags (reassociation, FMA contraction, approximate functions) the code LLVM emits for a
 kernel depended on what was compiled in the same process and what came from numba's cache: a
 cold-cache process and a warm one gave different trajectories from the same seed, which broke the
-lockstep-equals-in-process promise. Measured cost of going without: 126-128 vs 128-138x real time on
-the freestream plant step, 75 vs 82x with all disturbances. ``error_model='numpy'`` drops Python's
+lockstep-equals-in-process promise (its cost in speed: docs/status.md, Performance).
+``error_model='numpy'`` drops Python's
 zero-division checks from the hot loops (a zero divisor gives inf/NaN, which the callers'
 finiteness checks catch).
 
