@@ -1,8 +1,8 @@
 """Controller tick cost: the compiled fixed-point law against its numpy reference path.
 
 Shipped gains (configs/gains/stabilization.toml), all three measurement groups fresh every tick,
-500 warm-up ticks then the mean over 2000. Baseline in this process: ``FixedLaw._step_reference``
-(the same law on numpy, the compiled path's bit-exact reference) and the float law. Prints JSON
+500 warm-up ticks then the mean over 2000. Baseline in this process: ``tests/law_oracle.py``'s
+``OracleLaw`` (the same law on numpy, the compiled law's bit-exact oracle) and the float law. Prints JSON
 with --json: ``fixed_us``, ``reference_us``, ``float_us``, ``speedup_vs_reference``.
 """
 
@@ -15,6 +15,7 @@ from pathlib import Path as _Path
 # ``link`` package: put the project root there instead
 if _sys.path and _Path(_sys.path[0]).resolve() == _Path(__file__).resolve().parent:
     _sys.path[0] = str(_Path(__file__).resolve().parent.parent)
+_sys.path.append(str(_Path(__file__).resolve().parent.parent / "tests"))  # the oracle
 
 import argparse
 import json
@@ -24,7 +25,9 @@ import numpy as np
 
 from drogue_hil.config import CONFIG_DIR
 from flight_controller.gains import Gains
+from flight_controller.gains import quantize
 from flight_controller.law import FixedLaw, FloatLaw
+from law_oracle import OracleLaw
 
 TICK_NS = 10_000_000
 
@@ -56,7 +59,7 @@ def main(argv=None) -> int:
     gains = Gains.load(CONFIG_DIR / "gains" / "stabilization.toml")
     ms = measurements(gains, a.ticks + 500)
     fixed = per_tick_us(FixedLaw.from_gains(gains).step, ms)
-    ref = per_tick_us(FixedLaw.from_gains(gains)._step_reference, ms)
+    ref = per_tick_us(OracleLaw(quantize(gains)).step, ms)
     flt = per_tick_us(FloatLaw(gains).step, ms)
     out = {"states": gains.n_states, "fixed_us": round(fixed, 2), "reference_us": round(ref, 2),
            "float_us": round(flt, 2), "speedup_vs_reference": round(ref / fixed, 2)}

@@ -4,6 +4,9 @@ A config section is a frozen dataclass whose fields are declared with :func:`par
 bounds, description) or are nested section dataclasses. :func:`build` turns a TOML table into the
 dataclass, refusing unknown keys, wrong types, values out of bounds and missing required values,
 each with one :class:`ConfigError` naming the file, the dotted key and the problem.
+:func:`check_fields` applies the same declarations to an object built in code (in
+``__post_init__``), and :func:`parameter_table` lists them. This module imports nothing of the
+project's: the plant and the flight controller declare their parameters with it.
 """
 
 from __future__ import annotations
@@ -11,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
+import types
 import typing
 from pathlib import Path
 from typing import Any
@@ -211,15 +215,97 @@ def deep_merge(base: dict, override: dict) -> dict:
     return out
 
 
-def describe(cls, prefix: str = "") -> list[tuple[str, str, Any, str]]:
-    """List (key, unit, default, doc) of every parameter, for documentation."""
+@dataclasses.dataclass(frozen=True)
+class ParamRow:
+    """One declared parameter: dotted name, unit, default, bounds (nan where open), description."""
+
+    name: str
+    unit: str
+    default: Any
+    min: float
+    max: float
+    doc: str
+
+
+def parameter_table(cls, prefix: str = "") -> list[ParamRow]:
+    """The declared parameters of section ``cls``, nested sections flattened to dotted names, in
+    declaration order (a required parameter's default is ``"(required)"``)."""
     rows = []
     hints = typing.get_type_hints(cls)
     for f in dataclasses.fields(cls):
         if f.metadata.get("section"):
-            rows += describe(hints[f.name], f"{prefix}{f.name}.")
+            rows += parameter_table(hints[f.name], f"{prefix}{f.name}.")
             continue
         default = f.default if f.default is not _MISSING else (
             f.default_factory() if f.default_factory is not _MISSING else "(required)")
-        rows.append((f"{prefix}{f.name}", f.metadata.get("unit", ""), default, f.metadata.get("doc", "")))
+        lo, hi = f.metadata.get("min"), f.metadata.get("max")
+        rows.append(ParamRow(f"{prefix}{f.name}", f.metadata.get("unit", ""), default,
+                             math.nan if lo is None else lo, math.nan if hi is None else hi,
+                             f.metadata.get("doc", "")))
     return rows
+
+
+_HINTS: dict[type, dict] = {}
+
+
+def _check_value(where: str, v, elem: type, meta, shown, unit_txt: str):
+    """``v`` as ``elem`` if it is of that kind and within the declared bounds, else ValueError."""
+    if elem is str:
+        if not isinstance(v, str):
+            raise ValueError(f"{where} must be a string, got {shown!r}")
+        if meta.get("choices") and v not in meta["choices"]:
+            raise ValueError(f"{where} = {shown!r}: not one of {list(meta['choices'])}")
+        return v
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or (elem is int and not float(v).is_integer()):
+        raise ValueError(f"{where} must be {'an integer' if elem is int else 'a number'}{unit_txt}, got {shown!r}")
+    if not math.isfinite(v):
+        raise ValueError(f"{where} = {shown!r}{unit_txt}: must be finite")
+    lo, hi = meta.get("min"), meta.get("max")
+    if (lo is not None and (v < lo or (meta.get("min_exclusive") and v == lo))) or (hi is not None and v > hi):
+        lo_txt = "-inf" if lo is None else lo
+        hi_txt = "inf" if hi is None else hi
+        raise ValueError(f"{where} = {shown!r}{unit_txt}: out of bounds "
+                         f"{'(' if meta.get('min_exclusive') else '['}{lo_txt}, {hi_txt}]{unit_txt}")
+    return elem(v)
+
+
+def check_fields(obj) -> None:
+    """Check every declared field of the frozen dataclass ``obj`` against its declaration (type,
+    bounds, choices, tuple length) and normalise it in place (ints to floats where a float is
+    declared, lists to tuples), for objects built in code rather than by :func:`build`.
+
+    Raises ``ValueError`` naming ``Class.field``, the value and the bound it breaks (``TypeError``
+    for a nested section of the wrong class). A ``None`` passes where the declared type allows it.
+    """
+    cls = type(obj)
+    hints = _HINTS.setdefault(cls, typing.get_type_hints(cls))
+    for f in dataclasses.fields(obj):
+        where, value, meta = f"{cls.__name__}.{f.name}", getattr(obj, f.name), f.metadata
+        tp = hints[f.name]
+        if meta.get("section"):
+            if not isinstance(value, tp):
+                raise TypeError(f"{where} must be a {_type_name(tp)}, got {value!r}")
+            continue
+        if "unit" not in meta and "doc" not in meta:
+            continue  # not a declared parameter (bookkeeping fields)
+        origin, args = typing.get_origin(tp), typing.get_args(tp)
+        if (origin is typing.Union or origin is types.UnionType) and type(None) in args:
+            if value is None:
+                continue
+            tp = next(a for a in args if a is not type(None))
+            origin, args = typing.get_origin(tp), typing.get_args(tp)
+        unit_txt = f" {meta['unit']}" if meta.get("unit") else ""
+        if tp is bool:
+            if not isinstance(value, bool):
+                raise ValueError(f"{where} must be true or false, got {value!r}")
+        elif origin is tuple:
+            fixed_len = not (len(args) == 2 and args[1] is Ellipsis)
+            if not isinstance(value, (tuple, list)) or (fixed_len and len(value) != len(args)):
+                raise ValueError(f"{where} must be {len(args) if fixed_len else 'a list of'} numbers{unit_txt}, "
+                                 f"got {value!r}")
+            object.__setattr__(obj, f.name, tuple(_check_value(where, v, args[0], meta, value, unit_txt)
+                                                  for v in value))
+        elif tp in (int, float, str):
+            object.__setattr__(obj, f.name, _check_value(where, value, tp, meta, value, unit_txt))
+
+

@@ -2,8 +2,9 @@
 (the gains file's ``dt_s``, 10 ms in the shipped designs).
 
 * ``law``: the LQR with a constant-gain observer and fin allocation (``allocation``: the exact
-  inverse of the two-ring force map, polar for force-unit designs), as an integer-only
-  fixed-point law (``fixedpoint``) and its float reference;
+  inverse of the two-ring force map, polar for force-unit designs), as two laws with one ``step``
+  each: the integer-only fixed-point law (``law.fixed_law``, its compiled tick ``law.kernel``,
+  on ``fixedpoint``) and its float reference (``law.float_law``);
 * ``watchdog``: freshness of the measurement groups, NORMAL / DEGRADED / FAILSAFE (hold trim);
 * ``params``: the law's tunable scalar policies (slew rate, input limits, failsafe timeout);
 * ``gains``: the gains file the offline design (``drogue_hil.design``) writes and the law reads,
@@ -14,5 +15,6 @@
 
 It knows the drogue only through those messages and its gains file: of the other packages it
 imports ``link`` alone (the sample types in ``measurements`` and ``runner``, the wire in
-``process``), never ``plant``, ``telemetry`` or ``drogue_hil`` (``tests/test_package_graph.py``).
+``process``) and the parameter mechanism ``drogue_hil.schema``, never ``plant``, ``telemetry`` or
+the rest of ``drogue_hil`` (``tests/test_package_graph.py``).
 """

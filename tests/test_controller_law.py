@@ -24,11 +24,14 @@ from hypothesis import strategies as st
 
 from flight_controller import allocation as allocation_module
 from flight_controller import fixedpoint as fp
-from flight_controller import law as law_module
+from flight_controller.law import fixed_law as fixed_law_module
+from flight_controller.law import kernel as kernel_module
 from flight_controller import watchdog as watchdog_module
 from flight_controller.gains import FixedGroup, Gains, GroupSpec, quantize
 from flight_controller.law import FixedCore, FixedLaw, FloatLaw, Mode, angle_diff, step_error_bound
-from flight_controller.params import PARAMS, LawParams, param_spec
+from law_oracle import OracleCore
+from drogue_hil.schema import ConfigError, build, parameter_table
+from flight_controller.params import LawParams
 
 DT_S = 0.01
 TICK_NS = 10_000_000
@@ -356,7 +359,7 @@ FORBIDDEN_BINARY = {"/", "/=", "**", "**="}
 def _resolvable() -> dict[str, object]:
     """Names the fixed path may reach, resolved to the flight_controller code behind them."""
     table = {}
-    for module in (fp, watchdog_module, law_module):
+    for module in (fp, watchdog_module, fixed_law_module, kernel_module):
         for name, obj in vars(module).items():
             if inspect.isfunction(obj) and obj.__module__ == module.__name__:
                 table[name] = obj
@@ -427,9 +430,9 @@ def test_fixed_path_uses_no_floating_point():
     core = FixedLaw(FIXED, PARAMS_TEST).core
     assert _floats_reachable(core) == []
     # 3. run time: every array in the core and in its inputs fails on any float operation, both
-    #    on the compiled step and on the numpy toolkit path (where the trap sees the arithmetic;
+    #    on the compiled step and on the numpy toolkit oracle (where the trap sees the arithmetic;
     #    the compiled kernels' code is checked in test_compiled_kernels_use_no_floating_point)
-    reference = FixedLaw(FIXED, PARAMS_TEST).core
+    reference = OracleCore(FIXED, PARAMS_TEST)
     for c in (core, reference):
         for name, value in list(vars(c).items()):
             setattr(c, name, _trap(value))
@@ -444,7 +447,7 @@ def test_fixed_path_uses_no_floating_point():
         raw = {name: (t, _trap(fp.quantize(y, g.y_fmt)))
                for g in FIXED.groups for name, (t, y) in measurements(GAINS, x, k, now, skip).items()
                if name == g.name}
-        rc, rr = core.step(now, raw), reference._step_reference(now, raw)
+        rc, rr = core.step(now, raw), reference.step(now, raw)
         _check_no_float((tuple(rc), tuple(rr)), "in the returned command")
         _assert_same(rc, rr)
         modes.add(rc.mode)
@@ -559,19 +562,24 @@ def test_misuse_raises(make):
 
 
 def test_parameter_table_and_validation():
-    assert {p.name for p in PARAMS} == {"du_max_rad", "allocation_du_max_rad", "slew_rate_dps", "failsafe_timeout_s"}
+    rows = parameter_table(LawParams)
+    assert {p.name for p in rows} == {"du_max_rad", "allocation_du_max_rad", "slew_rate_dps", "failsafe_timeout_s"}
     defaults = LawParams()
-    for p in PARAMS:
-        assert p.min <= p.default <= p.max and p.unit and p.description
+    for p in rows:
+        assert p.min <= p.default <= p.max and p.unit and p.doc
         assert getattr(defaults, p.name) == p.default
-    assert param_spec("slew_rate_dps").default == 400.0  # paper section 3.4
-    with pytest.raises(ValueError, match="slew_rate_dps = 0.0 deg/s outside"):
+    assert {p.name: p for p in rows}["slew_rate_dps"].default == 400.0  # paper section 3.4
+    with pytest.raises(ValueError, match=r"LawParams\.slew_rate_dps = 0\.0 deg/s: out of bounds \[1\.0, 3600\.0\]"):
         LawParams(slew_rate_dps=0.0)
-    with pytest.raises(ValueError, match="du_max_rad"):
+    with pytest.raises(ValueError, match="du_max_rad.*must be finite"):
         LawParams(du_max_rad=float("nan"))
-    with pytest.raises(ValueError, match="scenario.toml: unknown control-law parameter"):
-        LawParams.from_mapping({"slew_rate": 300.0}, source="scenario.toml")
-    assert LawParams.from_mapping({"slew_rate_dps": 300}).slew_rate_dps == 300.0
+    with pytest.raises(ValueError, match="slew_rate_dps must be a number"):
+        LawParams(slew_rate_dps="fast")
+    with pytest.raises(ConfigError, match=r"scenario\.toml: law\.slew_rate: unknown key"):
+        build(LawParams, {"slew_rate": 300.0}, "scenario.toml", "law.")
+    from_table = build(LawParams, {"slew_rate_dps": 300}, "scenario.toml")
+    assert from_table.slew_rate_dps == 300.0 and type(from_table.slew_rate_dps) is float
+    assert type(LawParams(slew_rate_dps=300).slew_rate_dps) is float  # ints normalised on construction
     with pytest.raises(ValueError, match="shorter than the timeout"):
         FloatLaw(GAINS, LawParams(failsafe_timeout_s=0.1))  # dgps times out after 0.15 s
 
@@ -580,7 +588,8 @@ def test_parameter_table_and_validation():
 
 
 def _twin_cores(fixed, params):
-    return FixedCore(fixed, params), FixedCore(fixed, params)
+    """The compiled core and its numpy-toolkit oracle (tests/law_oracle.py)."""
+    return FixedCore(fixed, params), OracleCore(fixed, params)
 
 
 def _assert_same(a, b):
@@ -591,12 +600,11 @@ def _assert_same(a, b):
 
 
 def assert_compiled_core_matches_toolkit(data, fixed, n_states: int = 8) -> None:
-    """Drive the compiled core and ``_step_reference`` of ``fixed`` from one random raw state and
+    """Drive the compiled core and the toolkit oracle of ``fixed`` from one random raw state and
     ring angles through 1-6 ticks of random in-range measurements (hypothesis ``data``); every
     tick must agree bit for bit."""
     fast, ref = _twin_cores(fixed, LawParams())
-    assert fast._compiled and fast._allocation.size == (0 if fixed.allocation is None else
-                                                        fixed.allocation.constants.size)
+    assert fast._gains.allocation.size == (0 if fixed.allocation is None else fixed.allocation.constants.size)
     xf = fixed.x_fmt
     x0 = np.array(data.draw(st.lists(st.integers(xf.raw_min, xf.raw_max), min_size=n_states, max_size=n_states)))
     u0 = np.array(data.draw(st.lists(st.integers(0, 2**32 - 1), min_size=2, max_size=2)))
@@ -611,17 +619,16 @@ def assert_compiled_core_matches_toolkit(data, fixed, n_states: int = 8) -> None
                 dev = data.draw(st.lists(st.integers(-int(g.y_dev_max.max()), int(g.y_dev_max.max())),
                                          min_size=len(g.y_trim), max_size=len(g.y_trim)))
                 raw[g.name] = (now, g.y_trim + np.array(dev, dtype=np.int64))
-        _assert_same(fast.step(now, raw), ref._step_reference(now, raw))
+        _assert_same(fast.step(now, raw), ref.step(now, raw))
 
 
 @settings(max_examples=60, deadline=None)
 @given(data=st.data(), params=st.sampled_from([PARAMS_TEST, PARAMS_WIDE]))
 def test_compiled_core_is_bit_exact_with_the_toolkit_path(data, params):
-    """The compiled tick against ``_step_reference`` (the numpy toolkit algorithm), from random
+    """The compiled tick against the oracle (the numpy toolkit algorithm), from random
     raw states anywhere in the formats (so state, innovation, command and clamp saturate) and
     random raw measurements anywhere in, and just outside, their formats."""
     fast, ref = _twin_cores(FIXED, params)
-    assert fast._compiled
     xf = FIXED.x_fmt
     x0 = np.array(data.draw(st.lists(st.integers(xf.raw_min, xf.raw_max), min_size=8, max_size=8)))
     u0 = np.array(data.draw(st.lists(st.integers(0, 2**32 - 1), min_size=2, max_size=2)))
@@ -639,14 +646,13 @@ def test_compiled_core_is_bit_exact_with_the_toolkit_path(data, params):
                 y = [data.draw(st.one_of(near.map(lambda d, t=int(t): t + d), wide)) for t in g.y_trim]
                 age = data.draw(st.integers(0, 2 * g.timeout_ns))
                 raw[g.name] = (now - age, np.array(y, dtype=np.int64))
-        _assert_same(fast.step(now, raw), ref._step_reference(now, raw))
+        _assert_same(fast.step(now, raw), ref.step(now, raw))
 
 
 def test_compiled_core_is_bit_exact_over_a_closed_loop_with_the_shipped_gains():
     gains = Gains.load("configs/gains/stabilization.toml")
     fixed = quantize(gains)
     fast, ref = _twin_cores(fixed, LawParams())
-    assert fast._compiled
     rng = np.random.default_rng(3)
     saturated = 0
     for k in range(300):
@@ -656,30 +662,41 @@ def test_compiled_core_is_bit_exact_over_a_closed_loop_with_the_shipped_gains():
             scale = 0.02 if k < 200 else 3.0  # then far outside the envelope: everything saturates
             y = gs.y_trim + rng.uniform(-scale, scale, gs.y_trim.shape) * gs.y_dev_max
             raw[g.name] = (now, fp.quantize(y, g.y_fmt))
-        a, b = fast.step(now, raw), ref._step_reference(now, raw)
+        a, b = fast.step(now, raw), ref.step(now, raw)
         _assert_same(a, b)
         saturated += int(np.any(np.abs(a.x_raw) >= fixed.x_fmt.raw_max))
     if k == 299:
         fast.set_state(np.full(gains.n_states, fixed.x_fmt.raw_max), fixed.u_trim_bam)
         ref.set_state(np.full(gains.n_states, fixed.x_fmt.raw_max), fixed.u_trim_bam)
-        _assert_same(fast.step(400 * TICK_NS, {}), ref._step_reference(400 * TICK_NS, {}))
-        _assert_same(fast.step(401 * TICK_NS, {}), ref._step_reference(401 * TICK_NS, {}))
+        _assert_same(fast.step(400 * TICK_NS, {}), ref.step(400 * TICK_NS, {}))
+        _assert_same(fast.step(401 * TICK_NS, {}), ref.step(401 * TICK_NS, {}))
 
 
-def test_gains_that_could_overflow_int64_take_the_exact_toolkit_path():
+def test_gains_whose_sums_overflow_int64_saturate_exactly_in_the_compiled_tick():
+    """Row sums beyond int64 (8 products of two full words) saturate, as the toolkit's exact
+    accumulator does, instead of wrapping: the kernel needs no fallback for any gains."""
     big = fp.FixedMatrix(np.full((8, 8), (1 << 31) - 1), fp.QFormat(0, 31))
     fixed = dataclasses.replace(FIXED, A=big)
-    core = FixedCore(fixed, PARAMS_TEST)
-    assert not core._compiled and FixedCore(FIXED, PARAMS_TEST)._compiled
+    assert not kernel_module.accumulators_cannot_overflow(big, fixed.x_fmt)
+    assert kernel_module.accumulators_cannot_overflow(FIXED.A, FIXED.x_fmt)
     xf = fixed.x_fmt
-    core.set_state(np.full(8, xf.raw_max), fixed.u_trim_bam)
-    rc = core.step(TICK_NS, {})
-    np.testing.assert_array_equal(rc.x_raw, np.full(8, xf.raw_max))  # saturated, not wrapped
+    for fill in (xf.raw_max, xf.raw_min, 0):
+        fast, ref = _twin_cores(fixed, PARAMS_TEST)
+        for core in (fast, ref):
+            core.set_state(np.full(8, fill), fixed.u_trim_bam)
+        a, b = fast.step(TICK_NS, {}), ref.step(TICK_NS, {})
+        _assert_same(a, b)
+        np.testing.assert_array_equal(a.x_raw, np.full(8, fill))  # saturated, not wrapped
+    x0 = np.array([xf.raw_max, xf.raw_min] * 4)  # partial sums swing past int64 and back
+    fast, ref = _twin_cores(fixed, PARAMS_TEST)
+    for core in (fast, ref):
+        core.set_state(x0, fixed.u_trim_bam)
+    _assert_same(fast.step(TICK_NS, {}), ref.step(TICK_NS, {}))
 
 
 def _integer_kernels():
-    """Every compiled function of the integer core (law and watchdog modules)."""
-    return [v for module in (law_module, watchdog_module, allocation_module) for v in vars(module).values()
+    """Every compiled function of the integer core (kernel, watchdog and allocation modules)."""
+    return [v for module in (kernel_module, watchdog_module, allocation_module) for v in vars(module).values()
             if hasattr(v, "py_func") and hasattr(v, "inspect_llvm")]
 
 
@@ -692,41 +709,46 @@ def _fresh_llvm(kernel, *args) -> list[str]:
     return list(fresh.inspect_llvm().values())
 
 
+def _integer_leaves(numba_type):
+    """The scalar and array-element types inside a numba argument type (tuples opened)."""
+    if isinstance(numba_type, (numba.types.BaseTuple,)):
+        return [leaf for t in numba_type.types for leaf in _integer_leaves(t)]
+    return [getattr(numba_type, "dtype", numba_type)]
+
+
 def test_compiled_kernels_use_no_floating_point():
     kernels = _integer_kernels()
-    assert law_module._tick in kernels and law_module._core_step in kernels and len(kernels) >= 5
+    assert kernel_module.tick in kernels and kernel_module.step in kernels and len(kernels) >= 5
     assert watchdog_module.offer_kernel in kernels and watchdog_module.status_kernel in kernels
     core = FixedCore(FIXED, PARAMS_TEST)
     core.step(0, {})  # compiles the step for the argument types the core really passes
     for kernel in kernels:
         assert float_operations(kernel.py_func) == [], kernel.__name__
-    assert law_module._core_step.signatures
-    for sig in law_module._core_step.signatures:
-        for arg in sig:
-            dtype = getattr(arg, "dtype", arg)
-            assert isinstance(dtype, (numba.types.Integer, numba.types.Boolean)), (sig, arg)
-    wd, n_groups = core._watchdog, len(FIXED.groups)
-    fuse, dev = np.ones(n_groups, dtype=np.bool_), np.zeros(core._C_all.shape[0], dtype=np.int64)
-    state = (core._x.copy(), core._du.copy(), core._u.copy())
+    assert kernel_module.step.signatures
+    for sig in kernel_module.step.signatures:
+        leaves = [leaf for arg in sig for leaf in _integer_leaves(arg)]
+        assert len(leaves) > 20  # the named tuples were opened
+        for dtype in leaves:
+            assert isinstance(dtype, (numba.types.Integer, numba.types.Boolean)), (sig, dtype)
+    wd, n_groups = core._watchdog_arrays, len(FIXED.groups)
+    fuse, dev = np.ones(n_groups, dtype=np.bool_), np.zeros(core._gains.C.shape[0], dtype=np.int64)
+    state = kernel_module.LawState(*(a.copy() for a in core.state))
     # the allocation's constants as the law passes them (integers built once from the floats)
     alloc = allocation_module.FixedAllocation.from_float(allocation_module.Allocation(
         0.94, (math.radians(-43.3), math.radians(46.7)), math.radians(10.0), math.radians(170.0))).with_limit(1 << 28)
     assert alloc.dtype == np.int64
-    tick_args = (*state, core._A.raw, core._B.raw, core._C_all, core._L_all, core._K.raw, core._rows,
-                 core._group_cfg, fuse, dev, core._cfg, core._u_trim, False, alloc)
-    step_args = (TICK_NS, core._present, core._ok, core._stamps, core._y_raw, core._y_trim_all,
-                 core._y_dev_max_all, wd.newest_valid_ns.copy(), wd.last_used_ns.copy(), wd.timeouts,
-                 wd.failsafe_index, wd.failsafe_timeout_ns, *state, *tick_args[3:10], core._cfg,
-                 core._u_trim, alloc)
+    gains = core._gains._replace(allocation=alloc)
+    wd_scratch = wd._replace(newest_valid=wd.newest_valid.copy(), last_used=wd.last_used.copy())
     for kernel in (allocation_module.allocate_bam, allocation_module.equivalent_bam, allocation_module.atan2_bam,
                    allocation_module.sincos_bam, allocation_module.isqrt):
         assert kernel in kernels
-    irs = (_fresh_llvm(law_module._tick, *tick_args) + _fresh_llvm(law_module._core_step, *step_args)
+    irs = (_fresh_llvm(kernel_module.tick, state, gains, fuse, dev, False)
+           + _fresh_llvm(kernel_module.step, TICK_NS, core.samples, wd_scratch, state, gains)
            + _fresh_llvm(allocation_module.allocate_bam, 12345, -67890, alloc)
            + _fresh_llvm(allocation_module.equivalent_bam, 1 << 30, 3 << 30, alloc, -(1 << 31), (1 << 31) - 1)
-           + _fresh_llvm(watchdog_module.offer_kernel, wd.newest_valid_ns.copy(), wd.last_used_ns.copy(),
+           + _fresh_llvm(watchdog_module.offer_kernel, wd.newest_valid.copy(), wd.last_used.copy(),
                          wd.timeouts, 0, 5, TICK_NS, True)
-           + _fresh_llvm(watchdog_module.status_kernel, wd.newest_valid_ns, wd.timeouts, 0, 7, TICK_NS))
+           + _fresh_llvm(watchdog_module.status_kernel, wd.newest_valid, wd.timeouts, 0, 7, TICK_NS))
     assert irs and all("define" in ir for ir in irs)  # real IR, so the scan below can fail
     for ir in irs:
         for op in ("fadd", "fsub", "fmul", "fdiv", "sitofp", "uitofp", "fptosi", "fptoui", "fcmp"):

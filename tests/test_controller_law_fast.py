@@ -1,8 +1,8 @@
-"""The one-call compiled step of the fixed-point law against its numpy reference, bit for bit.
+"""The one-call compiled step of the fixed-point law against its numpy oracle, bit for bit.
 
 :meth:`FixedLaw.step` (compiled ingest + compiled integer tick with the watchdog) must give the
-same commands as :meth:`FixedLaw._step_reference` (numpy ingest with ``fp.quantize``, then
-:meth:`FixedCore._step_reference` on the numpy toolkit and the Python watchdog) for any input,
+same commands as ``tests/law_oracle.py``'s :class:`OracleLaw` (numpy ingest with ``fp.quantize``,
+then the tick on the numpy toolkit and the Python watchdog) for any input,
 including missing groups, stale, future and non-integer stamps, non-finite, out-of-range and
 malformed values. The shipped 24-state gains are used, as in the closed-loop runs.
 """
@@ -20,6 +20,7 @@ from flight_controller import fixedpoint as fp
 from flight_controller import watchdog as wd_module
 from flight_controller.gains import Gains, quantize
 from flight_controller.law import FixedCore, FixedLaw, Mode
+from law_oracle import OracleCore, OracleLaw
 from flight_controller.measurements import quantize_groups
 from flight_controller.params import LawParams
 from flight_controller.watchdog import Verdict, Watchdog
@@ -92,15 +93,14 @@ def float_ticks(draw):
 @given(ticks=float_ticks(), params=st.sampled_from(PARAMS), scale=st.sampled_from([0.0, 0.05, 1.0]),
        seed=st.integers(0, 2**32 - 1))
 def test_fast_fixed_law_is_bit_exact_with_the_reference(ticks, params, scale, seed):
-    fast, ref = FixedLaw(FIXED, params), FixedLaw(FIXED, params)
-    assert fast.core._compiled
+    fast, ref = FixedLaw(FIXED, params), OracleLaw(FIXED, params)
     rng = np.random.default_rng(seed)
     x0 = rng.uniform(-scale, scale, GAINS.n_states) * GAINS.x_dev_max
     u0 = GAINS.u_trim_rad + rng.uniform(-scale, scale, GAINS.n_inputs)
     fast.set_state(x0, u0)
     ref.set_state(x0, u0)
     for now, meas in ticks:
-        _assert_same_command(fast.step(now, meas), ref._step_reference(now, meas))
+        _assert_same_command(fast.step(now, meas), ref.step(now, meas))
     assert _same_bits(fast.core.x_raw, ref.core.x_raw) and _same_bits(fast.core.u_bam, ref.core.u_bam)
 
 
@@ -126,30 +126,29 @@ def raw_ticks(draw):
 @settings(max_examples=80, deadline=None)
 @given(ticks=raw_ticks(), params=st.sampled_from(PARAMS))
 def test_compiled_core_step_is_bit_exact_on_odd_raw_input(ticks, params):
-    fast, ref = FixedCore(FIXED, params), FixedCore(FIXED, params)
+    fast, ref = FixedCore(FIXED, params), OracleCore(FIXED, params)
     for now, raw in ticks:
-        _assert_same_command(fast.step(now, raw), ref._step_reference(now, raw))
+        _assert_same_command(fast.step(now, raw), ref.step(now, raw))
 
 
 def test_fast_path_over_a_realistic_sequence_reaches_every_mode():
     """Non-vacuity: a plain sequence (all groups, then dropouts) goes through all three modes."""
-    fast, ref = FixedLaw(FIXED), FixedLaw(FIXED)
+    fast, ref = FixedLaw(FIXED), OracleLaw(FIXED)
     rng, modes = np.random.default_rng(5), set()
     for k in range(160):
         now = k * TICK_NS
         drop = ("dgps",) if 60 <= k < 120 else ("imu",) if 20 <= k < 30 else ()
         meas = {g.name: (now - 1000, g.y_trim + rng.uniform(-0.05, 0.05, g.y_trim.shape) * g.y_dev_max)
                 for g in GAINS.groups if g.name not in drop}
-        a, b = fast.step(now, meas), ref._step_reference(now, meas)
+        a, b = fast.step(now, meas), ref.step(now, meas)
         _assert_same_command(a, b)
         modes.add(a.mode)
     assert modes == {Mode.NORMAL, Mode.DEGRADED, Mode.FAILSAFE}
 
 
 def test_fast_path_errors_match_the_reference():
-    for law_step in (lambda law: law.step, lambda law: law._step_reference):
-        law = FixedLaw(FIXED)
-        step = law_step(law)
+    for make in (FixedLaw, OracleLaw):
+        step = make(FIXED).step
         step(5 * TICK_NS, {})
         with pytest.raises(ValueError, match="backwards"):
             step(4 * TICK_NS, {})
@@ -267,10 +266,10 @@ def test_warming_the_law_changes_nothing():
         if k == 60:
             meas = {}  # a gap: stale groups, then recovery
         core = warmed.core
-        before = [a.copy() for a in (core._x, core._du, core._u, core._y_raw, core._stamps,
+        before = [a.copy() for a in (*core.state, core.samples.y, core.samples.stamps,
                                      core._watchdog.newest_valid_ns, core._watchdog.last_used_ns)]
         warmed.warm()
-        after = (core._x, core._du, core._u, core._y_raw, core._stamps,
+        after = (*core.state, core.samples.y, core.samples.stamps,
                  core._watchdog.newest_valid_ns, core._watchdog.last_used_ns)
         assert all(np.array_equal(b, a) for b, a in zip(before, after))
         a, b = plain.step(now, meas), warmed.step(now, meas)

@@ -25,6 +25,10 @@ ALLOWED = {
     "drogue_hil": set(PACKAGES),  # the orchestration wires everything
 }
 
+#: the leaf modules every package may import: the one parameter mechanism (declaration, checking,
+#: listing), which itself imports nothing of the project's (test below)
+LEAVES = {"drogue_hil.schema"}
+
 #: edges that break ALLOWED on purpose: (importing module, imported module or package) -> why
 EXCEPTIONS = {
     # the plant process speaks the wire itself (drogue_hil hands it the plant side, which it does
@@ -104,7 +108,7 @@ def test_packages_import_only_what_they_may(edges):
     bad, used = [], set()
     for source, target, line in edges:
         src, dst = source.split(".")[0], target.split(".")[0]
-        if dst not in PACKAGES or dst == src or dst in ALLOWED[src]:
+        if dst not in PACKAGES or dst == src or dst in ALLOWED[src] or target in LEAVES:
             continue
         why = [key for key in EXCEPTIONS if key[0] == source and _within(target, key[1])]
         if why:
@@ -149,3 +153,13 @@ def test_drogue_hil_module_graph_has_no_cycle(edges):
     cycle = _cycle(graph)
     assert cycle is None, "import cycle in drogue_hil: " + " -> ".join(cycle) + "\n" + "\n".join(
         f"  {MODULES[a].relative_to(ROOT)}:{lines[(a, b)]}: imports {b}" for a, b in zip(cycle[:-1], cycle[1:]))
+
+
+def test_the_leaf_modules_import_nothing_of_the_project(edges):
+    """``drogue_hil.schema`` is imported by the plant and the flight controller: it must stay a leaf
+    (its package's ``__init__`` included), or the boundaries above would hold only on paper."""
+    for leaf in LEAVES | {"drogue_hil"}:
+        ours = [(t, line) for s, t, line in edges if s == leaf and t.split(".")[0] in PACKAGES]
+        assert not ours, f"{leaf} imports {ours}"
+    users = {s.split(".")[0] for s, t, _ in edges if t in LEAVES}
+    assert {"plant", "flight_controller"} <= users  # the scan sees the leaf being used

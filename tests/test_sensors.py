@@ -13,7 +13,7 @@ from scipy.stats import chi2
 from link.samples import AttitudeSample, DgpsSample, ImuSample
 from plant.drogue import quat_from_euler
 from plant.sensors import (
-    AhrsParams, DgpsParams, ImuParams, SensorParams, SensorSuite, SensorTruth, parameter_table, specific_force,
+    AhrsParams, DgpsParams, ImuParams, SensorParams, SensorSuite, SensorTruth, specific_force,
 )
 
 G0 = 9.80665
@@ -402,9 +402,9 @@ def test_bad_suite_and_truth_inputs():
 
 
 def test_parameter_table_is_complete_and_loads_from_toml_tables():
-    from drogue_hil.schema import ConfigError, build  # the orchestration's TOML schema reads the same metadata
+    from drogue_hil.schema import ConfigError, build, parameter_table
 
-    rows = parameter_table()
+    rows = parameter_table(SensorParams)
     assert len(rows) == len({r.name for r in rows}) == 23
     for r in rows:
         assert r.doc, r.name

@@ -7,10 +7,10 @@ Modules: :mod:`.params` (parameter table), :mod:`.kernels` (numba measurement ke
 :mod:`.channels` (one emulator per sensor), :mod:`.suite` (scheduling and delivery).
 """
 
-from .params import G0_MPS2, AhrsParams, DgpsParams, ImuParams, ParamRow, SensorParams, parameter_table
+from .params import G0_MPS2, AhrsParams, DgpsParams, ImuParams, SensorParams
 from .suite import SensorSuite, SensorTruth, specific_force
 
 __all__ = [
-    "G0_MPS2", "AhrsParams", "DgpsParams", "ImuParams", "ParamRow", "SensorParams", "SensorSuite",
-    "SensorTruth", "parameter_table", "specific_force",
+    "G0_MPS2", "AhrsParams", "DgpsParams", "ImuParams", "SensorParams", "SensorSuite", "SensorTruth",
+    "specific_force",
 ]

@@ -1,8 +1,9 @@
 """Sensor parameters, declared PX4-style: one field per parameter with unit, default, bounds, doc.
 
-Each field carries its declaration in ``dataclasses`` metadata (``unit``, ``min``, ``max``, ``doc``),
-the same keys the orchestration's TOML schema reads, so a ``[sensors]`` table can be built straight
-into :class:`SensorParams`. Values are checked on construction, whoever constructs them.
+Each field is declared with :func:`drogue_hil.schema.param`, the project's one parameter mechanism,
+so a ``[sensors]`` table is built straight into :class:`SensorParams`, values are checked on
+construction whoever constructs them (:func:`drogue_hil.schema.check_fields`), and
+:func:`drogue_hil.schema.parameter_table` lists them.
 
 Units are the ones datasheets quote (ug/sqrt(Hz), deg/s, g), named in the field; the emulators
 convert them to SI once. Conventions shared by all sensors:
@@ -19,69 +20,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import typing
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+
+from drogue_hil.schema import check_fields, param, section
 
 G0_MPS2 = 9.80665  #: standard gravity, for the g and ug units of the datasheet parameters
 DEG = math.pi / 180.0
-
-
-def _p(default, unit: str, lo: float, hi: float, doc: str):
-    return field(default=default, metadata=dict(unit=unit, min=lo, max=hi, doc=doc))
-
-
-def _section(cls):
-    return field(default_factory=cls, metadata={"section": True})
-
-
-@dataclass(frozen=True)
-class ParamRow:
-    """One line of the parameter table."""
-
-    name: str  #: dotted name, e.g. ``imu.accel_noise_ug_per_rthz``
-    unit: str
-    default: object
-    min: float
-    max: float
-    doc: str
-
-
-_HINTS: dict[type, dict] = {}
-
-
-def _check(obj) -> None:
-    """Check and normalise every declared field of a frozen parameter dataclass in place."""
-    cls = type(obj)
-    hints = _HINTS.setdefault(cls, typing.get_type_hints(cls))
-    for f in dataclasses.fields(obj):
-        where = f"{cls.__name__}.{f.name}"
-        value = getattr(obj, f.name)
-        meta = f.metadata
-        if meta.get("section"):
-            if not isinstance(value, hints[f.name]):
-                raise TypeError(f"{where} must be a {hints[f.name].__name__}, got {value!r}")
-            continue
-        tp, unit = hints[f.name], f" {meta['unit']}" if meta.get("unit") else ""
-        if tp is bool:
-            if not isinstance(value, bool):
-                raise ValueError(f"{where} must be true or false, got {value!r}")
-            continue
-        items = value if typing.get_origin(tp) is tuple else (value,)
-        elem = typing.get_args(tp)[0] if typing.get_origin(tp) is tuple else tp
-        if typing.get_origin(tp) is tuple:
-            if not isinstance(value, (tuple, list)) or len(value) != len(typing.get_args(tp)):
-                raise ValueError(f"{where} must be {len(typing.get_args(tp))} numbers{unit}, got {value!r}")
-        checked = []
-        for v in items:
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or (elem is int and not float(v).is_integer()):
-                kind = "an integer" if elem is int else "a number"
-                raise ValueError(f"{where} must be {kind}{unit}, got {value!r}")
-            if not math.isfinite(v):
-                raise ValueError(f"{where} = {value!r}{unit}: must be finite")
-            if not meta["min"] <= v <= meta["max"]:
-                raise ValueError(f"{where} = {value!r}{unit}: out of bounds [{meta['min']}, {meta['max']}]{unit}")
-            checked.append(elem(v))
-        object.__setattr__(obj, f.name, tuple(checked) if typing.get_origin(tp) is tuple else checked[0])
 
 
 def _period_ns(obj, name: str = "rate_hz") -> int:
@@ -105,25 +49,31 @@ def _check_adc(obj, lsb: str, rng: str, scale: float, lsb_unit: str, rng_unit: s
 class ImuParams:
     """Strapdown IMU at the drogue CG, aligned with the drogue body axes (specific force, rates)."""
 
-    enabled: bool = field(default=True, metadata=dict(doc="emulate this sensor"))
-    rate_hz: float = _p(200.0, "Hz", 1.0, 100_000.0, "sample rate")
-    accel_noise_ug_per_rthz: float = _p(100.0, "ug/sqrt(Hz)", 0.0, 1e5, "accelerometer white-noise density")
-    accel_bias_sigma_mg: float = _p(2.0, "mg", 0.0, 1000.0,
-                                    "1-sigma per axis of the turn-on bias, drawn once per run")
-    accel_bias_walk_ug_per_rts: float = _p(0.0, "ug/sqrt(s)", 0.0, 1e5,
-                                           "accelerometer bias random walk (0: constant bias)")
-    accel_lsb_mps2: float = _p(0.001, "m/s^2", 0.0, 1.0, "accelerometer resolution (0: unquantized)")
-    accel_range_g: float = _p(16.0, "g", 0.0, 1000.0, "accelerometer full scale +-range (0: no saturation)")
-    gyro_noise_dps_per_rthz: float = _p(0.005, "deg/s/sqrt(Hz)", 0.0, 10.0, "gyro white-noise density")
-    gyro_bias_sigma_dps: float = _p(0.1, "deg/s", 0.0, 100.0,
-                                    "1-sigma per axis of the turn-on gyro bias, drawn once per run")
-    gyro_bias_walk_dps_per_rts: float = _p(0.0, "deg/s/sqrt(s)", 0.0, 10.0,
-                                           "gyro bias random walk (0: constant bias)")
-    gyro_lsb_radps: float = _p(1e-5, "rad/s", 0.0, 1.0, "gyro resolution (0: unquantized)")
-    gyro_range_dps: float = _p(2000.0, "deg/s", 0.0, 1e5, "gyro full scale +-range (0: no saturation)")
+    enabled: bool = param(True, doc="emulate this sensor")
+    rate_hz: float = param(200.0, unit="Hz", min=1.0, max=100_000.0, doc="sample rate")
+    accel_noise_ug_per_rthz: float = param(100.0, unit="ug/sqrt(Hz)", min=0.0, max=1e5,
+                                           doc="accelerometer white-noise density")
+    accel_bias_sigma_mg: float = param(2.0, unit="mg", min=0.0, max=1000.0,
+                                       doc="1-sigma per axis of the turn-on bias, drawn once per run")
+    accel_bias_walk_ug_per_rts: float = param(0.0, unit="ug/sqrt(s)", min=0.0, max=1e5,
+                                              doc="accelerometer bias random walk (0: constant bias)")
+    accel_lsb_mps2: float = param(0.001, unit="m/s^2", min=0.0, max=1.0,
+                                  doc="accelerometer resolution (0: unquantized)")
+    accel_range_g: float = param(16.0, unit="g", min=0.0, max=1000.0,
+                                 doc="accelerometer full scale +-range (0: no saturation)")
+    gyro_noise_dps_per_rthz: float = param(0.005, unit="deg/s/sqrt(Hz)", min=0.0, max=10.0,
+                                           doc="gyro white-noise density")
+    gyro_bias_sigma_dps: float = param(0.1, unit="deg/s", min=0.0, max=100.0,
+                                       doc="1-sigma per axis of the turn-on gyro bias, drawn once per run")
+    gyro_bias_walk_dps_per_rts: float = param(0.0, unit="deg/s/sqrt(s)", min=0.0, max=10.0,
+                                              doc="gyro bias random walk (0: constant bias)")
+    gyro_lsb_radps: float = param(1e-5, unit="rad/s", min=0.0, max=1.0,
+                                  doc="gyro resolution (0: unquantized)")
+    gyro_range_dps: float = param(2000.0, unit="deg/s", min=0.0, max=1e5,
+                                  doc="gyro full scale +-range (0: no saturation)")
 
     def __post_init__(self):
-        _check(self)
+        check_fields(self)
         _period_ns(self)
         _check_adc(self, "accel_lsb_mps2", "accel_range_g", G0_MPS2, "m/s^2", "g")
         _check_adc(self, "gyro_lsb_radps", "gyro_range_dps", DEG, "rad/s", "deg/s")
@@ -138,14 +88,15 @@ class ImuParams:
 class AhrsParams:
     """AHRS output: attitude and bias-compensated body rates."""
 
-    enabled: bool = field(default=True, metadata=dict(doc="emulate this sensor"))
-    rate_hz: float = _p(100.0, "Hz", 1.0, 100_000.0, "output rate")
-    attitude_sigma_deg: float = _p(0.1, "deg", 0.0, 10.0,
-                                   "1-sigma per body axis of the white attitude-error rotation")
-    rate_noise_dps_per_rthz: float = _p(0.005, "deg/s/sqrt(Hz)", 0.0, 10.0, "white-noise density of the rates")
+    enabled: bool = param(True, doc="emulate this sensor")
+    rate_hz: float = param(100.0, unit="Hz", min=1.0, max=100_000.0, doc="output rate")
+    attitude_sigma_deg: float = param(0.1, unit="deg", min=0.0, max=10.0,
+                                      doc="1-sigma per body axis of the white attitude-error rotation")
+    rate_noise_dps_per_rthz: float = param(0.005, unit="deg/s/sqrt(Hz)", min=0.0, max=10.0,
+                                           doc="white-noise density of the rates")
 
     def __post_init__(self):
-        _check(self)
+        check_fields(self)
         _period_ns(self)
 
     @property
@@ -158,18 +109,20 @@ class AhrsParams:
 class DgpsParams:
     """Differential GPS (RTK) baseline from the tanker reference point to the drogue."""
 
-    enabled: bool = field(default=True, metadata=dict(doc="emulate this sensor"))
-    rate_hz: float = _p(20.0, "Hz", 1.0, 1000.0, "solution rate")
-    sigma_m: float = _p(0.02, "m", 0.0, 10.0, "1-sigma per axis of the (stationary) position error")
-    correlation_time_s: float = _p(0.0, "s", 0.0, 3600.0,
-                                   "time constant of the first-order Gauss-Markov error (0: white)")
-    latency_s: float = _p(0.05, "s", 0.0, 10.0, "delay from the measurement instant to delivery")
-    p_TA_T_m: tuple[float, float, float] = _p((0.0, 0.0, 0.0), "m", -1000.0, 1000.0,
-                                              "tanker antenna (baseline origin) relative to the tanker CG, tanker axes")
-    nsats: int = _p(12, "", 0, 255, "satellites reported in the solution")
+    enabled: bool = param(True, doc="emulate this sensor")
+    rate_hz: float = param(20.0, unit="Hz", min=1.0, max=1000.0, doc="solution rate")
+    sigma_m: float = param(0.02, unit="m", min=0.0, max=10.0,
+                           doc="1-sigma per axis of the (stationary) position error")
+    correlation_time_s: float = param(0.0, unit="s", min=0.0, max=3600.0,
+                                      doc="time constant of the first-order Gauss-Markov error (0: white)")
+    latency_s: float = param(0.05, unit="s", min=0.0, max=10.0,
+                             doc="delay from the measurement instant to delivery")
+    p_TA_T_m: tuple[float, float, float] = param((0.0, 0.0, 0.0), unit="m", min=-1000.0, max=1000.0,
+                                                 doc="tanker antenna (baseline origin) relative to the tanker CG, tanker axes")
+    nsats: int = param(12, unit="", min=0, max=255, doc="satellites reported in the solution")
 
     def __post_init__(self):
-        _check(self)
+        check_fields(self)
         _period_ns(self)
 
     @property
@@ -187,12 +140,12 @@ class DgpsParams:
 class SensorParams:
     """The drogue's sensor suite."""
 
-    imu: ImuParams = _section(ImuParams)
-    ahrs: AhrsParams = _section(AhrsParams)
-    dgps: DgpsParams = _section(DgpsParams)
+    imu: ImuParams = section(ImuParams)
+    ahrs: AhrsParams = section(AhrsParams)
+    dgps: DgpsParams = section(DgpsParams)
 
     def __post_init__(self):
-        _check(self)
+        check_fields(self)
 
     @classmethod
     def ideal(cls, like: SensorParams | None = None) -> SensorParams:
@@ -209,17 +162,3 @@ class SensorParams:
             ahrs=dataclasses.replace(like.ahrs, attitude_sigma_deg=0.0, rate_noise_dps_per_rthz=0.0),
             dgps=dataclasses.replace(like.dgps, sigma_m=0.0, latency_s=0.0),
         )
-
-
-def parameter_table(cls: type = SensorParams, prefix: str = "") -> list[ParamRow]:
-    """The declared parameters of ``cls`` (nested sections flattened to dotted names), in order."""
-    rows = []
-    hints = typing.get_type_hints(cls)
-    for f in dataclasses.fields(cls):
-        if f.metadata.get("section"):
-            rows += parameter_table(hints[f.name], f"{prefix}{f.name}.")
-        else:
-            rows.append(ParamRow(f"{prefix}{f.name}", f.metadata.get("unit", ""), f.default,
-                                 f.metadata.get("min", math.nan), f.metadata.get("max", math.nan),
-                                 f.metadata.get("doc", "")))
-    return rows
