@@ -28,7 +28,7 @@ import numpy as np  # noqa: E402
 
 from drogue_hil.config import CONFIG_DIR, load_config  # noqa: E402
 from drogue_hil.simulation import setup_run  # noqa: E402
-from plant.actuators import make_actuators  # noqa: E402
+from plant.fins.actuators import make_actuators  # noqa: E402
 from plant.environment import freestream, hold_steady_fields  # noqa: E402
 from plant.plant import Plant  # noqa: E402
 

@@ -28,7 +28,7 @@ import numpy as np  # noqa: E402
 from drogue_hil.assembly import environment_from_config, model_from_config  # noqa: E402
 from drogue_hil.config import CONFIG_DIR, load_config  # noqa: E402
 from plant.equilibrium import solve_equilibrium  # noqa: E402
-from plant.actuators import plant_steps  # noqa: E402
+from plant.stepping import plant_steps  # noqa: E402
 from plant.model import make_work, quaternion_offset, unpack_state  # noqa: E402
 
 

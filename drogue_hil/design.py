@@ -638,11 +638,11 @@ def _gust_environment(env):
     from plant.environment import ON_GUST, ON_GUST_DROGUE_ONLY
     from plant.turbulence.track import GustTrack
 
-    on = env.on.copy()
+    on = env.params.on.copy()
     on[ON_GUST] = 1
     on[ON_GUST_DROGUE_ONLY] = 1
     track = np.zeros((2, 3))
-    return env._replace(on=on, gust=GustTrack(0.0, 1.0, track, 1.0, 0.0)), track
+    return env._replace(params=env.params._replace(on=on, gust=GustTrack(0.0, 1.0, track, 1.0, 0.0))), track
 
 
 def _gust_time_constant_s(cfg: Config) -> float:

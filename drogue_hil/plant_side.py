@@ -24,7 +24,7 @@ from flight_controller.law import angle_diff
 from link import records
 from link.impairments import NONE, ImpairedChannel, LinkProfile
 from link.samples import FinCommand, Sample, TruthSample
-from plant.actuators import make_actuators
+from plant.fins.actuators import make_actuators
 from plant.environment import ON_BOW, ON_HELD, hold_steady_fields, receiver_position
 from plant.faults import RINGS, FaultPlan, window
 from plant.fins.servo import ServoParams
@@ -258,7 +258,7 @@ class PlantSide:
         now, plan = self.plant.t_ns, self.faults
         while self._fault_edges and self._fault_edges[0] <= now:
             self._fault_edges.pop(0)
-        self.act.servo[0:3] = plan.servo_params(now, *self._servo_nominal)
+        self.act.params.servo[0:3] = plan.servo_params(now, *self._servo_nominal)
         log = self._fault_log
         for w in plan.windows:  # the plant stops at every edge: each is logged at its own instant
             if w.start_ns <= now and w.name not in log:
@@ -288,7 +288,7 @@ class PlantSide:
         se = self.series
         se.t_s.append(plant.t_ns * 1e-9)
         se.p_D_T.append(p)
-        se.fin_rad.append(self.act.angle_rad.copy())
+        se.fin_rad.append(self.act.state.angle_rad.copy())
         se.cmd_rad.append(self.act.cmd_rad.copy())
         if self.telemetry:
             self._telemetry_record(p)
@@ -298,9 +298,9 @@ class PlantSide:
         tr = self.plant.truth()
         env, n = self.plant.env, self.setup.model.n
         p_rx = np.full(3, np.nan)
-        if env.on[ON_BOW]:
-            receiver_position(env.receiver, tr.t_ns * 1e-9, p_rx)
-        w_steady = env.held[n].copy() if env.on[ON_HELD] else np.full(3, np.nan)
+        if env.params.on[ON_BOW]:
+            receiver_position(env.params.receiver, tr.t_ns * 1e-9, p_rx)
+        w_steady = env.held[n].copy() if env.params.on[ON_HELD] else np.full(3, np.nan)
         self._snapshots.append((tr, p, self.act.cmd_rad.copy(), p_rx, w_steady, float(self.failsafe)))
 
     def _encode_snapshot(self, snap) -> None:
@@ -309,7 +309,7 @@ class PlantSide:
         env = self.plant.env
         self.truths.append(TruthSample(tr.t_ns, q, tr.w_B, p, tr.v_D_T, self._specific_force(tr),
                                        float(np.linalg.norm(tr.v_D_T - tr.w_air_D_T))))
-        w_gust = tr.w_air_D_T - env.w_inf_T - w_steady
+        w_gust = tr.w_air_D_T - env.params.w_inf_T - w_steady
         self.records.append(records.encode("plant", tr.t_ns, seq=self._record_seq, fields={
             "nodes_T": tr.nodes_T, "p_TD_T": p, "v_TD_T": tr.v_D_T, "q_TD": q, "omega_D": tr.w_B,
             "alpha_beta_rad": tr.alpha_beta_rad, "deviation_T": p - self.setup.p_ref_T,

@@ -203,7 +203,7 @@ def frequency_responses(cfg: Config, omega_rad_s) -> dict:
             def gust(d, axis=axis, scope=scope):
                 g = np.zeros(3)
                 g[axis] = d
-                return ydot_of(make_environment(env0.w_inf_T, n + 1, gust=_constant_gust_track(g), gust_scope=scope))
+                return ydot_of(make_environment(env0.params.w_inf_T, n + 1, gust=_constant_gust_track(g), gust_scope=scope))
             cols[f"gust_{name}_{scope}"] = to_z(_rhs_column(gust, 1e-4))
     for idx, name in ((2, "side"), (1, "lift")):
         def force(d, idx=idx):

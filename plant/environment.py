@@ -13,7 +13,7 @@ Two ways to evaluate the steady fields, one code path:
   solver, the linearization and the validation tests;
 - held per step (``hold_steady_fields``): the integrator samples the steady perturbations once
   per step, at the nodes' predicted positions halfway through it (``sample_steady_fields``), and
-  the four RK stages reuse them (``plant.actuators``: the midpoint rule keeps the scheme second
+  the four RK stages reuse them (``plant.stepping``: the midpoint rule keeps the scheme second
   order). The mesh walks cost four times less; over the 7 s combined run at a 2.5 ms step the
   drogue path differs from the per-stage one by 9 micrometres (``tests/test_plant_convergence.py``).
   The gust is evaluated per stage in both modes.
@@ -44,8 +44,8 @@ N_SWITCHES = 5
 GUST_SCOPES = ("hose_and_drogue", "drogue")
 
 
-class Environment(NamedTuple):
-    """Flow sources, all velocities in m/s.
+class FlowSources(NamedTuple):
+    """The flow's parameters, all velocities in m/s (constant over a run).
 
     w_inf_T : (3,) freestream air velocity relative to the tanker ((-V, 0, 0) in level flight).
     wake : FieldArrays in tanker axes; wake_w_inf_T : (3,) its freestream.
@@ -55,9 +55,6 @@ class Environment(NamedTuple):
     gust : GustTrack.
     on : (5,) int64 switches (``ON_*``): wake, bow wave, turbulence, steady fields held per step,
         gust on the drogue only.
-    scratch : (2, K, 3) work rows for K points (receiver-frame queries, one source's samples).
-    held : (K, 3) steady perturbation (wake + bow wave) sampled for the current step, m/s.
-    p_R_T : (3,) scratch for the receiver position, m.
     """
 
     w_inf_T: np.ndarray
@@ -68,9 +65,31 @@ class Environment(NamedTuple):
     receiver: np.ndarray
     gust: GustTrack
     on: np.ndarray
-    scratch: np.ndarray
-    held: np.ndarray
+
+
+class FlowScratch(NamedTuple):
+    """Work space of the lookups, meaningless between calls.
+
+    rows : (2, K, 3) work rows for K points (receiver-frame queries, one source's samples).
+    p_R_T : (3,) the receiver position, m.
+    """
+
+    rows: np.ndarray
     p_R_T: np.ndarray
+
+
+class Environment(NamedTuple):
+    """The air around the hose (numba-passable): parameters, state, scratch.
+
+    params : FlowSources, the flow's parameters.
+    held : (K, 3) state of the held mode: the steady perturbation (wake + bow wave) sampled for the
+        current step, m/s.
+    scratch : FlowScratch.
+    """
+
+    params: FlowSources
+    held: np.ndarray
+    scratch: FlowScratch
 
 
 def make_environment(
@@ -98,25 +117,27 @@ def make_environment(
     on[ON_GUST_DROGUE_ONLY] = gust_scope == "drogue"
     rx = np.zeros(8) if receiver is None else np.asarray(receiver, dtype=float).reshape(8).copy()
     return Environment(
-        w_inf_T=w_inf_T,
-        wake=wake if wake is not None else no_field_arrays(tuple(w_inf_T)),
-        wake_w_inf_T=np.asarray(w_inf_T if wake_w_inf_T is None else wake_w_inf_T, float).reshape(3).copy(),
-        bow=bow if bow is not None else no_field_arrays(tuple(w_inf_T)),
-        bow_w_inf=np.asarray(w_inf_T if bow_w_inf is None else bow_w_inf, float).reshape(3).copy(),
-        receiver=rx,
-        gust=gust if gust is not None else no_turbulence_track(),
-        on=on,
-        scratch=np.zeros((2, n_points, 3)),
+        params=FlowSources(
+            w_inf_T=w_inf_T,
+            wake=wake if wake is not None else no_field_arrays(tuple(w_inf_T)),
+            wake_w_inf_T=np.asarray(w_inf_T if wake_w_inf_T is None else wake_w_inf_T, float).reshape(3).copy(),
+            bow=bow if bow is not None else no_field_arrays(tuple(w_inf_T)),
+            bow_w_inf=np.asarray(w_inf_T if bow_w_inf is None else bow_w_inf, float).reshape(3).copy(),
+            receiver=rx,
+            gust=gust if gust is not None else no_turbulence_track(),
+            on=on,
+        ),
         held=np.zeros((n_points, 3)),
-        p_R_T=np.zeros(3),
+        scratch=FlowScratch(rows=np.zeros((2, n_points, 3)), p_R_T=np.zeros(3)),
     )
 
 
 def hold_steady_fields(env: Environment) -> Environment:
     """A copy of ``env`` whose steady fields are sampled once per step (module notes)."""
-    on = env.on.copy()
+    on = env.params.on.copy()
     on[ON_HELD] = 1
-    return env._replace(on=on, scratch=env.scratch.copy(), held=env.held.copy(), p_R_T=env.p_R_T.copy())
+    return Environment(params=env.params._replace(on=on), held=env.held.copy(),
+                       scratch=FlowScratch(env.scratch.rows.copy(), env.scratch.p_R_T.copy()))
 
 
 def freestream(airspeed_mps: float, n_points: int = 1) -> Environment:
@@ -146,23 +167,23 @@ def steady_perturbation(env, t_s, P, hints, W):
     """
     K = P.shape[0]
     outside = 0
-    S = env.scratch[1, :K]
-    if env.on[ON_WAKE] != 0:
-        outside += sample_batch(env.wake, P, hints[0], S)
+    S = env.scratch.rows[1, :K]
+    if env.params.on[ON_WAKE] != 0:
+        outside += sample_batch(env.params.wake, P, hints[0], S)
         for i in range(K):
             for k in range(3):
-                W[i, k] += S[i, k] - env.wake_w_inf_T[k]
-    if env.on[ON_BOW] != 0 and t_s >= env.receiver[RX_T_START]:
-        Q = env.scratch[0, :K]
-        p_R = env.p_R_T
-        receiver_position(env.receiver, t_s, p_R)
+                W[i, k] += S[i, k] - env.params.wake_w_inf_T[k]
+    if env.params.on[ON_BOW] != 0 and t_s >= env.params.receiver[RX_T_START]:
+        Q = env.scratch.rows[0, :K]
+        p_R = env.scratch.p_R_T
+        receiver_position(env.params.receiver, t_s, p_R)
         for i in range(K):
             for k in range(3):
                 Q[i, k] = P[i, k] - p_R[k]
-        outside += sample_batch(env.bow, Q, hints[1], S)
+        outside += sample_batch(env.params.bow, Q, hints[1], S)
         for i in range(K):
             for k in range(3):
-                W[i, k] += S[i, k] - env.bow_w_inf[k]
+                W[i, k] += S[i, k] - env.params.bow_w_inf[k]
     return outside
 
 
@@ -188,17 +209,17 @@ def air_velocity(env, t_s, P, hints, W):
     K = P.shape[0]
     for i in range(K):
         for k in range(3):
-            W[i, k] = env.w_inf_T[k]
+            W[i, k] = env.params.w_inf_T[k]
     outside = 0
-    if env.on[ON_HELD] != 0:
+    if env.params.on[ON_HELD] != 0:
         for i in range(K):
             for k in range(3):
                 W[i, k] += env.held[i, k]
     else:
         outside += steady_perturbation(env, t_s, P, hints, W)
-    S = env.scratch[1, :K]
-    if env.on[ON_GUST] != 0 and env.on[ON_GUST_DROGUE_ONLY] == 0:
-        gust_batch(env.gust, t_s, P[:, 0], S)
+    S = env.scratch.rows[1, :K]
+    if env.params.on[ON_GUST] != 0 and env.params.on[ON_GUST_DROGUE_ONLY] == 0:
+        gust_batch(env.params.gust, t_s, P[:, 0], S)
         for i in range(K):
             for k in range(3):
                 W[i, k] += S[i, k]
@@ -215,8 +236,8 @@ def drogue_air_velocity(env, t_s, P, W, out):
     n = P.shape[0] - 1
     for k in range(3):
         out[k] = W[n, k]
-    if env.on[ON_GUST] != 0 and env.on[ON_GUST_DROGUE_ONLY] != 0:
-        u, v, w = gust_at(env.gust, t_s, P[n, 0])
+    if env.params.on[ON_GUST] != 0 and env.params.on[ON_GUST_DROGUE_ONLY] != 0:
+        u, v, w = gust_at(env.params.gust, t_s, P[n, 0])
         out[0] += u
         out[1] += v
         out[2] += w

@@ -11,7 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .actuators import MOTION_COLUMNS, FinActuators, advance_with_fins, plant_steps
+from .fins.actuators import FinActuators
+from .stepping import MOTION_COLUMNS, advance_with_fins, plant_steps
 from .environment import ON_GUST, ON_GUST_DROGUE_ONLY, ON_HELD, sample_steady_fields
 from .fins.table import fin_coefficients
 from .turbulence import gust_at
@@ -79,15 +80,15 @@ class Plant:
         # are only ever written in place)
         self._drogue_motion = (self.y[layout.drogue_position], self.work.A[model.n], self.y[layout.quaternion],
                                self.y[layout.body_rates])
-        if env.on[ON_HELD]:
+        if env.params.on[ON_HELD]:
             self.work.P[1:] = self.y[layout.positions].reshape(model.n, 3)
             self.work.P[0] = model.p0_T
             self.work.out_of_mesh[0] += sample_steady_fields(env, self.t_ns * 1e-9, self.work.P, self.work.hints)
         self._refresh()
         if actuators is not None:
             # the fin forces at the initial shaft angles and alpha/beta, as every step uses them
-            fin_coefficients(actuators.table, self.work.alpha_beta[0], self.work.alpha_beta[1],
-                             actuators.angle_rad[0], actuators.angle_rad[1], self.fin_coef)
+            fin_coefficients(actuators.params.table, self.work.alpha_beta[0], self.work.alpha_beta[1],
+                             actuators.state.angle_rad[0], actuators.state.angle_rad[1], self.fin_coef)
             self._refresh()
             advance_with_fins(self.y.copy(), self.t_ns, self.dt_ns, 0, self._quat_index, model, env, self.fin_coef,
                               make_work(model.n), actuators, self._stages.copy(), _NO_SAMPLING_NS,
@@ -107,7 +108,7 @@ class Plant:
     def advance(self, n_steps: int = 1) -> None:
         """Integrate ``n_steps`` steps of ``dt_ns``."""
         if self.actuators is None:
-            if self.env.on[ON_HELD]:
+            if self.env.params.on[ON_HELD]:
                 raise ValueError("steady fields held per step need the actuator path (Plant with actuators)")
             t_ns = plant_steps(self.y, self.t_ns, self.dt_ns, int(n_steps), self._quat_index,
                                self.model, self.env, self.fin_coef, self.work, self._stages)
@@ -185,7 +186,7 @@ class Plant:
             alpha_beta_rad=wk.alpha_beta.copy(), nodes_T=wk.P.copy(), tension_n=wk.tension.copy(),
             F_aero_T=wk.F_aero_T.copy(), M_aero_B=wk.M_aero_B.copy(), w_air_D_T=self._drogue_air(),
             a_D_T=wk.A[n].copy(),
-            fin_rad=(self.actuators.angle_rad.copy() if self.actuators is not None else np.zeros(2)),
+            fin_rad=(self.actuators.state.angle_rad.copy() if self.actuators is not None else np.zeros(2)),
             fin_coef=self.fin_coef.copy(),
         )
 
@@ -195,8 +196,8 @@ class Plant:
         on the drogue alone (the hose's nodes then carry none)."""
         w = self.work.W[self.model.n].copy()
         env = self.env
-        if env.on[ON_GUST] and env.on[ON_GUST_DROGUE_ONLY]:
-            w += gust_at(env.gust, self.t_ns * 1e-9, self.work.P[self.model.n, 0])
+        if env.params.on[ON_GUST] and env.params.on[ON_GUST_DROGUE_ONLY]:
+            w += gust_at(env.params.gust, self.t_ns * 1e-9, self.work.P[self.model.n, 0])
         return w
 
 

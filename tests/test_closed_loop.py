@@ -11,7 +11,7 @@ from drogue_hil.config import CONFIG_DIR, load_config
 from drogue_hil.assembly import trim
 from drogue_hil.design import design, linearize, reduce_to_physical_state, write_gains
 from drogue_hil.simulation import simulate
-from plant.actuators import make_actuators
+from plant.fins.actuators import make_actuators
 from plant.plant import Plant
 
 

@@ -1,7 +1,7 @@
 """Order of the plant's time stepping with moving fins and steady fields held per step.
 
 RK4 is fourth order, but the plant holds three slow inputs over each step: the mesh fields, the
-servo angle and the fin increments' alpha/beta (``plant.actuators``). Held at the step's start
+servo angle and the fin increments' alpha/beta (``plant.stepping``). Held at the step's start
 they make the whole scheme first order; held at the step's midpoint (what the plant does) the
 scheme is second order. Here the fins sweep open loop through the wake, bow wave and turbulence of
 the combined scenario and the step is halved twice: the error must fall about fourfold each time
@@ -15,7 +15,7 @@ import pytest
 
 from drogue_hil.config import CONFIG_DIR, load_config
 from drogue_hil.simulation import setup_run
-from plant.actuators import make_actuators
+from plant.fins.actuators import make_actuators
 from plant.environment import hold_steady_fields
 from plant.plant import Plant
 

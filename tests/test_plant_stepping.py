@@ -13,7 +13,8 @@ import pytest
 
 from drogue_hil.config import CONFIG_DIR, load_config
 from drogue_hil.simulation import setup_run
-from plant.actuators import MOTION_COLUMNS, make_actuators
+from plant.fins.actuators import make_actuators
+from plant.stepping import MOTION_COLUMNS
 from plant.environment import hold_steady_fields
 from plant.plant import Plant
 
@@ -56,7 +57,7 @@ def test_sampled_call_equals_stopping_at_every_sample(setup):
         rows_seen += len(rows)
     assert sampled.t_ns == stopping.t_ns == 300_000_000
     np.testing.assert_array_equal(sampled.y, stopping.y)
-    np.testing.assert_array_equal(sampled.actuators.angle_rad, stopping.actuators.angle_rad)
+    np.testing.assert_array_equal(sampled.actuators.state.angle_rad, stopping.actuators.state.angle_rad)
     np.testing.assert_array_equal(sampled.work.tension, stopping.work.tension)
     assert rows_seen == 30
     assert np.ptp(np.array(expected)[:, 3:6], axis=0).max() > 0.1  # the drogue accelerates: rows differ

@@ -75,7 +75,7 @@ def test_gust_scope_decides_which_nodes_see_the_gust(chain, scope):
     n = model.n
     g = np.array([0.3, 2.0, -1.0])
     env = make_environment((-airspeed, 0.0, 0.0), n + 1, gust=_constant_track(g), gust_scope=scope)
-    assert env.on[ON_GUST_DROGUE_ONLY] == (scope == "drogue")
+    assert env.params.on[ON_GUST_DROGUE_ONLY] == (scope == "drogue")
     work = make_work(n)
     rhs(0.0, y, np.zeros_like(y), model, env, np.zeros(6), work)
     mean = np.array([-airspeed, 0.0, 0.0])

@@ -1,4 +1,5 @@
-"""Fin actuators: servo model and fin-increment lookup, advanced together with the plant.
+"""Stepping the whole plant: RK4 steps of the hose and drogue with the fins' servos and
+fin-increment lookup, the steady fields held per step, the drogue's motion sampled on the way.
 
 Per integration step of length h, one evaluation of each slow input, taken at the middle of the
 step and held over the four RK4 stages (the midpoint rule, so the hold costs O(h^2) globally,
@@ -17,14 +18,12 @@ not the O(h) of a hold at the step's start):
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
-
 import numpy as np
 
 from .dynamics import rhs
 from .environment import ON_HELD, sample_steady_fields
 from .fins.servo import servo_step_rings
-from .fins.table import FinTableArrays, fin_coefficients
+from .fins.table import fin_coefficients
 from .integrator import rk4_after_stage, rk4_combine, rk4_stage_input, rk4_stage_time
 from .jit import borrowing_kernel, inline_kernel
 from .model import drogue_offset, quaternion_offset, rate_offset, velocity_offset
@@ -50,32 +49,6 @@ def _all_finite(y):
 def _short_way(d):
     """An angle difference mapped to [-pi, pi), rad (the servo moves less than half a turn a step)."""
     return d - _TWO_PI * math.floor(d / _TWO_PI + 0.5)
-
-
-class FinActuators(NamedTuple):
-    """Fin state and parameters (numba-passable).
-
-    table : FinTableArrays. angle_rad : (2,) shaft angles (forward, aft), rad, state.
-    measured_rad : (2,) encoder readings, rad. cmd_rad : (2,) commanded angles, rad (input).
-    servo : (4,) [tau_s, rate_max_forward_rad_s, rate_max_aft_rad_s, quant_rad] (a rate limit of each
-        ring's own, so that an injected fault can slow or stop one ring: :mod:`plant.faults`).
-    alpha_beta_mid_rad : (2, 2) alpha and beta at the midpoints of the last step (row 0) and of the
-        one before (row 1), rad: state of the midpoint extrapolation, NaN until those steps exist.
-    """
-
-    table: FinTableArrays
-    angle_rad: np.ndarray
-    measured_rad: np.ndarray
-    cmd_rad: np.ndarray
-    servo: np.ndarray
-    alpha_beta_mid_rad: np.ndarray
-
-
-def make_actuators(table: FinTableArrays, angle0_rad, tau_s: float, rate_max_rad_s: float, quant_rad: float) -> FinActuators:
-    a = np.asarray(angle0_rad, dtype=float).reshape(2).copy()
-    return FinActuators(table=table, angle_rad=a, measured_rad=a.copy(), cmd_rad=a.copy(),
-                        servo=np.array([tau_s, rate_max_rad_s, rate_max_rad_s, quant_rad], dtype=float),
-                        alpha_beta_mid_rad=np.full((2, 2), np.nan))
 
 
 @borrowing_kernel
@@ -149,27 +122,28 @@ def advance_with_fins(y, t_ns, dt_ns, n_steps, quat_index, model, env, fin_coef,
     dt = dt_ns * 1e-9
     h = 0.5 * dt
     n = model.n
-    mid = act.alpha_beta_mid_rad
+    mid = act.state.alpha_beta_mid_rad
+    angle, servo = act.state.angle_rad, act.params.servo
     rows = 0
     for s in range(n_steps):
         t = t_ns * 1e-9
-        if env.on[ON_HELD] != 0:
+        if env.params.on[ON_HELD] != 0:
             for i in range(n):
                 for k in range(3):
                     work.P[i + 1, k] = y[3 * i + k] + h * y[velocity_offset(n) + 3 * i + k]
             work.out_of_mesh[0] += sample_steady_fields(env, t + h, work.P, work.hints)
-        f0 = act.angle_rad[0]
-        a0 = act.angle_rad[1]
-        servo_step_rings(act.angle_rad, act.cmd_rad, dt, act.servo[0], act.servo[1], act.servo[2], act.servo[3],
-                         act.angle_rad, act.measured_rad)
+        f0 = angle[0]
+        a0 = angle[1]
+        servo_step_rings(angle, act.cmd_rad, dt, servo[0], servo[1], servo[2], servo[3], angle,
+                         act.state.measured_rad)
         if mid[1, 0] == mid[1, 0]:
             alpha, beta = 2.0 * mid[0, 0] - mid[1, 0], 2.0 * mid[0, 1] - mid[1, 1]
         elif mid[0, 0] == mid[0, 0]:  # one step of history: hold its value
             alpha, beta = mid[0, 0], mid[0, 1]
         else:  # none: the current state's
             alpha, beta = work.alpha_beta[0], work.alpha_beta[1]
-        fin_coefficients(act.table, alpha, beta, f0 + 0.5 * _short_way(act.angle_rad[0] - f0),
-                         a0 + 0.5 * _short_way(act.angle_rad[1] - a0), fin_coef)
+        fin_coefficients(act.params.table, alpha, beta, f0 + 0.5 * _short_way(angle[0] - f0),
+                         a0 + 0.5 * _short_way(angle[1] - a0), fin_coef)
         # RK4 (the scheme of ``rk4_step``), keeping alpha and beta of the first midpoint stage. The
         # stages loop around one inlined right-hand side (see ``_rhs_inline``; inlined at all four
         # sites the kernel took two minutes to compile).
