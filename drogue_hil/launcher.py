@@ -334,99 +334,123 @@ class Launcher:
             return None
 
     def summary(self, wall_s: float, failure: str | None) -> dict:
+        """The run summary (docs/design.md, Run summary JSON): every key of the contract, from what
+        each side reported; a value only one side could know is null when that side's report is
+        missing (a killed child), and the causes of a failed run are listed under ``failures``."""
         plant, ctrl, rec = self._report("plant"), self._report("controller"), self._report("recorder")
         processes = {n: {"exit": c.describe_exit(), "report": str(c.report) if c.report.exists() else None,
                          "log": str(c.log)} for n, c in self.children.items()}
         out = {"scenario": self.cfg.meta.name, "profile": self.cfg.profile or None, "run_id": self.run_id,
                "mode": self.opt.mode, "control": self.opt.control, "processes": processes, "output_dir": str(self.out)}
-        if plant is None:
-            error = failure or "the plant wrote no report (see its log)"
-            out.update(failed=True, error=error, failures=[error], events=self.events, wall_s=wall_s)
-            return out
-        ctrl = ctrl or {}
+        p, c = plant or {}, ctrl or {}
         for k in ("seed", "peak_deviation_m", "rms_deviation_m", "final_deviation_m", "within_capture_radius",
                   "capture_radius_m", "duration_s", "realtime_factor", "trajectory_digest", "out_of_mesh_lookups",
                   "reference_position_m", "max_link_length_error", "segments", "deadline_misses", "scheduling",
                   "fin_activity_rad", "faults"):
-            out[k] = plant.get(k)
+            out[k] = p.get(k)
         out["wall_s"] = wall_s
-        up_sent = plant["sensor_frames"]["offered"]
-        up_recv = sum(ctrl.get("accepted", {}).values()) if ctrl else 0
-        down_sent = ctrl.get("commands_sent", 0)
-        # every command that reached the plant: applied, overtaken (stale), or arrived after its last step
-        down_recv = plant["commands"]["applied"] + plant["commands"]["stale"] + plant.get("commands_after_end", 0)
-        lockstep = self.opt.mode == "lockstep"
-        out["link"] = {
-            "up": {"sent": up_sent, "received": up_recv, "lost": max(up_sent - up_recv, 0),
-                   "latency_ms": plant["up_injected"].get("latency_ms") if lockstep else ctrl.get("sensor_latency_ms"),
-                   "injected": plant["up_injected"]},
-            "down": {"sent": down_sent, "received": down_recv, "lost": max(down_sent - down_recv, 0),
-                     "latency_ms": plant["down_injected"]["latency_ms"] if lockstep else plant.get("command_latency_ms"),
-                     "injected": plant["down_injected"] if lockstep else ctrl.get("down_injected")},
-            "latency_clock": "sim time (injected)" if lockstep else "wall time (measured one-way)",
-        }
-        out["failsafe_events"] = plant.get("plant_failsafe_events", 0) + ctrl.get("failsafe_events", 0)
-        out["failsafe"] = {"plant_events": plant.get("plant_failsafe_events", 0),
-                           "controller_entries": ctrl.get("failsafe_events", 0),
-                           "controller_modes": ctrl.get("controller_modes")}
-        out["rejected_commands"] = plant.get("rejected_commands", 0)
+        out["link"] = self._link(plant, ctrl)
+        plant_events = None if plant is None else p.get("plant_failsafe_events", 0)
+        controller_entries = None if ctrl is None else c.get("failsafe_events", 0)
+        out["failsafe_events"] = (None if plant_events is None or controller_entries is None
+                                  else plant_events + controller_entries)
+        out["failsafe"] = {"plant_events": plant_events, "controller_entries": controller_entries,
+                           "controller_modes": c.get("controller_modes")}
+        out["rejected_commands"] = None if plant is None else p.get("rejected_commands", 0)
+        out["rejected_commands_by_reason"] = p.get("rejected_commands_by_reason")
         # every frame from the plant the controller dropped (sensor frames, step markers, heartbeats:
         # all signed), by reason; a controller report without the breakdown counts its sensor frames
-        rejected = ctrl.get("rejected")
-        out["rejected_sensor_frames"] = (None if not ctrl else sum(rejected.values()) if rejected is not None
-                                         else ctrl.get("rejected_frames", 0) + ctrl.get("implausible_timestamp", 0))
+        rejected = c.get("rejected")
+        out["rejected_sensor_frames"] = (None if ctrl is None else sum(rejected.values()) if rejected is not None
+                                         else c.get("rejected_frames", 0) + c.get("implausible_timestamp", 0))
         out["rejected"] = rejected
-        out["rejected_controller_heartbeats"] = plant.get("rejected_heartbeats", 0)
-        out["malformed_frames"] = {"commands": plant.get("malformed_commands", 0),
-                                   "sensors": ctrl.get("rejected_frames", 0)}
+        out["rejected_controller_heartbeats"] = None if plant is None else p.get("rejected_heartbeats", 0)
+        out["malformed_frames"] = {"commands": None if plant is None else p.get("malformed_commands", 0),
+                                   "sensors": None if ctrl is None else c.get("rejected_frames", 0)}
         out["timing"] = {
-            "round_trip_ms": _round_trip(plant.get("_per_command"), ctrl.get("_per_command")),
-            "plant_loop": plant.get("loop"), "controller_loop": ctrl.get("loop"),
-            "sensor_to_command_ms": ctrl.get("sensor_to_command_ms"),
-            "command_applied_ms": plant.get("command_applied_ms"),
-            "controller_tick_us": ctrl.get("controller_tick_us"),
-            "scheduling": {"plant": plant.get("scheduling"), "controller": ctrl.get("scheduling"),
-                           "plant_transport": plant.get("transport_scheduling"),
-                           "controller_transport": ctrl.get("transport_scheduling"),
-                           "plant_threads": plant.get("threads"), "controller_threads": ctrl.get("threads")},
+            "round_trip_ms": _round_trip(p.get("_per_command"), c.get("_per_command")),
+            "plant_loop": p.get("loop"), "controller_loop": c.get("loop"),
+            "sensor_to_command_ms": c.get("sensor_to_command_ms"),
+            "command_applied_ms": p.get("command_applied_ms"),
+            "controller_tick_us": c.get("controller_tick_us"),
+            "scheduling": {"plant": p.get("scheduling"), "controller": c.get("scheduling"),
+                           "plant_transport": p.get("transport_scheduling"),
+                           "controller_transport": c.get("transport_scheduling"),
+                           "plant_threads": p.get("threads"), "controller_threads": c.get("threads")},
         }
-        out["controller"] = ctrl.get("controller")
-        out["controller_lost_at_s"] = plant.get("controller_lost_at_s")
-        out["controller_lost_declared_at_s"] = plant.get("controller_lost_declared_at_s")
-        if plant.get("controller_lost_at_s") is not None:
-            self._say(f"controller lost: its last command came at t = {plant['controller_lost_at_s']:.2f} s, declared "
-                      f"lost at t = {plant['controller_lost_declared_at_s']:.2f} s: the plant flew on in fail-safe")
+        out["controller"] = c.get("controller")
+        out["controller_lost_at_s"] = p.get("controller_lost_at_s")
+        out["controller_lost_declared_at_s"] = p.get("controller_lost_declared_at_s")
+        if p.get("controller_lost_at_s") is not None:
+            self._say(f"controller lost: its last command came at t = {p['controller_lost_at_s']:.2f} s, declared "
+                      f"lost at t = {p['controller_lost_declared_at_s']:.2f} s: the plant flew on in fail-safe")
         out["telemetry_dropped"] = None
+        out["recording"] = None
+        out["recorder"] = None
         if rec is not None:
             out["recording"] = {k: rec.get(k) for k in ("rrd", "tlog") if k in rec} or None
             out["recorder"] = {k: v for k, v in rec.items() if k not in ("rrd", "tlog")}
             out["telemetry_dropped"] = sum(int(k.get("seq_lost") or 0) for k in rec.get("keys", {}).values())
         out["events"] = self.events
         out["failures"] = self._failures(failure, plant, ctrl, rec)
-        if out["failures"]:
-            out.update(failed=True, error="; ".join(out["failures"]))
+        out["failed"] = bool(out["failures"])
+        out["error"] = "; ".join(out["failures"]) or None
         return out
 
-    def _failures(self, failure: str | None, plant: dict, ctrl: dict, rec: dict | None) -> list[str]:
+    def _link(self, plant: dict | None, ctrl: dict | None) -> dict:
+        """Frames and commands each way: sent by one side, received by the other, each count from
+        the side that saw it (null when that side's report is missing), lost when both are known."""
+        p, c = plant or {}, ctrl or {}
+        lockstep = self.opt.mode == "lockstep"
+        up_sent = None if plant is None else p["sensor_frames"]["offered"]
+        up_recv = None if ctrl is None else sum(c.get("accepted", {}).values())
+        down_sent = None if ctrl is None else c.get("commands_sent", 0)
+        # every command that reached the plant: applied, overtaken (stale), or arrived after its last step
+        down_recv = (None if plant is None else
+                     p["commands"]["applied"] + p["commands"]["stale"] + p["commands"].get("implausible_timestamp", 0)
+                     + p.get("commands_after_end", 0))
+
+        def lost(sent, received):
+            return None if sent is None or received is None else max(sent - received, 0)
+
+        return {
+            "up": {"sent": up_sent, "received": up_recv, "lost": lost(up_sent, up_recv),
+                   "latency_ms": (p.get("up_injected") or {}).get("latency_ms") if lockstep
+                   else c.get("sensor_latency_ms"),
+                   "injected": p.get("up_injected")},
+            "down": {"sent": down_sent, "received": down_recv, "lost": lost(down_sent, down_recv),
+                     "latency_ms": (p.get("down_injected") or {}).get("latency_ms") if lockstep
+                     else p.get("command_latency_ms"),
+                     "injected": p.get("down_injected") if lockstep else c.get("down_injected")},
+            "latency_clock": "sim time (injected)" if lockstep else "wall time (measured one-way)",
+        }
+
+    def _failures(self, failure: str | None, plant: dict | None, ctrl: dict | None, rec: dict | None) -> list[str]:
         """Why the run is not a clean run, one cause an entry (empty: exit code 0)."""
         out = [failure] if failure else []
+        p = plant or {}
+        if plant is None and not failure:
+            out.append("the plant wrote no report (see its log)")
         c = self.children.get("controller")
         if c is not None and c.returncode not in (0, None):
             out.append(f"controller ended ({c.describe_exit()}) before the plant finished (log: {c.log})")
-        if plant.get("controller_lost_at_s") is not None:
-            out.append(f"controller lost: no command after t = {plant['controller_lost_at_s']:.2f} s "
+        if p.get("controller_lost_at_s") is not None:
+            out.append(f"controller lost: no command after t = {p['controller_lost_at_s']:.2f} s "
                        f"(the plant flew on in fail-safe)")
-        commands = plant.get("commands") or {}
-        if self.opt.control and ctrl and ctrl.get("commands_sent", 0) > 0 and commands.get("applied", 0) == 0:
-            out.append(f"no command of the controller was accepted ({plant.get('rejected_commands', 0)} rejected): "
+        commands = p.get("commands") or {}
+        if self.opt.control and ctrl and ctrl.get("commands_sent", 0) > 0 and plant is not None \
+                and commands.get("applied", 0) == 0:
+            out.append(f"no command of the controller was accepted ({p.get('rejected_commands', 0)} rejected): "
                        "do plant and controller share the signing key?")
         r = self.children.get("recorder")
         if r is not None:
             if rec is None:
                 out.append(f"recording incomplete: the recorder ({r.describe_exit()}) wrote no statistics (log: {r.log})")
             elif rec.get("stopped_by") != "plant poweroff":
-                out.append(f"recording incomplete: the recorder was stopped ({rec.get('stopped_by')}) before it had "
-                           f"drained the run (log: {r.log})")
+                how = (f"was stopped ({rec['stopped_by']})" if rec.get("stopped_by")
+                       else f"ended ({r.describe_exit()}) without a word")
+                out.append(f"recording incomplete: the recorder {how} before it had drained the run "
+                           f"(its last statistics: {r.report}; log: {r.log})")
         return out
 
 

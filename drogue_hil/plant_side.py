@@ -23,6 +23,7 @@ import numpy as np
 from flight_controller.law import angle_diff
 from link import records
 from link.impairments import NONE, ImpairedChannel, LinkProfile
+from link.messages import MAX_AHEAD_NS
 from link.samples import FinCommand, Sample, TruthSample
 from plant.fins.actuators import make_actuators
 from plant.environment import ON_BOW, ON_HELD, hold_steady_fields, receiver_position
@@ -76,6 +77,8 @@ class CommandStats:
     received: int = 0
     applied: int = 0
     stale: int = 0  #: older than one already applied (reordered or duplicated): dropped
+    #: stamped more than MAX_AHEAD_NS after the plant's clock: dropped, its stamp not adopted
+    implausible_timestamp: int = 0
     lost: int = 0  #: dropped by the injected impairment (sim-time channel)
 
 
@@ -180,9 +183,18 @@ class PlantSide:
             return
         self.down.push(t, cmd)
 
-    def apply_command(self, cmd: FinCommand) -> bool:
-        """Apply a delivered command now if it is newer than the last applied one; True if applied."""
+    def apply_command(self, cmd: FinCommand, now_ns: int | None = None) -> bool:
+        """Apply a delivered command now if it is newer than the last applied one; True if applied.
+
+        A command stamped more than :data:`link.messages.MAX_AHEAD_NS` after ``now_ns`` (the
+        receiver's clock, ns of bench time; default the plant's sim time) is refused and counted
+        in ``commands.implausible_timestamp``, its stamp not kept: kept as the newest, it would make
+        every genuine command after it stale.
+        """
         self.commands.received += 1
+        if cmd.t_ns > (self.plant.t_ns if now_ns is None else now_ns) + MAX_AHEAD_NS:
+            self.commands.implausible_timestamp += 1
+            return False
         # equal stamps are fine (realtime commands carry the time of the data they used); older
         # ones were overtaken on the link
         if cmd.t_ns < self._last_cmd_t_ns:
@@ -305,23 +317,23 @@ class PlantSide:
 
     def _encode_snapshot(self, snap) -> None:
         tr, p, cmd, p_rx, w_steady, failsafe = snap
-        q = tr.q_TB / np.linalg.norm(tr.q_TB)
+        q = tr.q_TD / np.linalg.norm(tr.q_TD)
         env = self.plant.env
-        self.truths.append(TruthSample(tr.t_ns, q, tr.w_B, p, tr.v_D_T, self._specific_force(tr),
-                                       float(np.linalg.norm(tr.v_D_T - tr.w_air_D_T))))
+        self.truths.append(TruthSample(tr.t_ns, q, tr.omega_D, p, tr.v_TD_T, self._specific_force(tr),
+                                       float(np.linalg.norm(tr.v_TD_T - tr.w_air_D_T))))
         w_gust = tr.w_air_D_T - env.params.w_inf_T - w_steady
         self.records.append(records.encode("plant", tr.t_ns, seq=self._record_seq, fields={
-            "nodes_T": tr.nodes_T, "p_TD_T": p, "v_TD_T": tr.v_D_T, "q_TD": q, "omega_D": tr.w_B,
+            "nodes_T": tr.nodes_T, "p_TD_T": p, "v_TD_T": tr.v_TD_T, "q_TD": q, "omega_D": tr.omega_D,
             "alpha_beta_rad": tr.alpha_beta_rad, "deviation_T": p - self.setup.p_ref_T,
             "fin_cmd_rad": cmd, "fin_rad": tr.fin_rad, "F_aero_T": tr.F_aero_T,
-            "M_aero_D": tr.M_aero_B, "tension_N": tr.tension_n, "w_air_T": tr.w_air_D_T,
+            "M_aero_D": tr.M_aero_D, "tension_N": tr.tension_n, "w_air_T": tr.w_air_D_T,
             "w_steady_T": w_steady, "w_gust_T": w_gust, "p_receiver_T": p_rx, "failsafe": failsafe,
         }))
         self._record_seq += 1
 
     def _specific_force(self, tr) -> np.ndarray:
         from plant.sensors.suite import specific_force
-        return specific_force(tr.q_TB / np.linalg.norm(tr.q_TB), tr.a_D_T, self.setup.model.g)
+        return specific_force(tr.q_TD / np.linalg.norm(tr.q_TD), tr.a_TD_T, self.setup.model.g)
 
     def take_outputs(self) -> tuple[list[bytes], list[TruthSample], list[Event]]:
         """Telemetry records, truth samples and events produced since the last call."""

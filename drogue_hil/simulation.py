@@ -151,5 +151,6 @@ def simulate(cfg: Config, *, control: bool = True, seed: int | None = None, dura
         "controller_tick_us": controller_s / n_ticks * 1e6 if control else None,
         "failsafe_events": cs.failsafe_entries + ps.failsafe_events,
         "controller_modes": dict(sorted(cs.mode_ticks.items())),
+        "rejected_samples": dict(sorted(cs.rejected_samples.items())),
         "_series": ps.series_arrays(),
     }

@@ -13,7 +13,10 @@ import math
 import numba
 import numpy as np
 
+from link.messages import MAX_AHEAD_NS
 from link.samples import AttitudeSample, DgpsSample, ImuSample
+
+__all__ = ["MAX_AHEAD_NS", "MeasurementLatch", "euler_pitch_yaw", "quantize_groups"]
 
 
 def euler_pitch_yaw(q) -> tuple[float, float]:
@@ -24,18 +27,18 @@ def euler_pitch_yaw(q) -> tuple[float, float]:
     return pitch, yaw
 
 
-#: a sample stamped more than this after the controller's last tick is implausible (no sensor
-#: measures the future; a forged far-future stamp would otherwise shadow every genuine sample)
-MAX_AHEAD_NS = 100_000_000
-
 
 class MeasurementLatch:
     """Keeps the newest sample of each group, converted to the group's vector.
 
     ``latest`` maps a group name to ``(sample_ns, vector)``, the vector a tuple of floats (the
     laws take any sequence and convert it once, in their sensor-driver step). ``now_ns`` is the
-    controller's time (its last tick, ns): a sample stamped after ``now_ns + MAX_AHEAD_NS`` is
-    dropped and counted in ``rejected_future``.
+    controller's time (its last tick, ns): a sample stamped after ``now_ns + MAX_AHEAD_NS``
+    (:data:`link.messages.MAX_AHEAD_NS`, 100 ms) is dropped and counted in ``rejected_future``: no
+    sensor measures the future, and a far-future stamp kept as the newest would shadow every
+    genuine sample after it. Over the wire the controller's decoders already reject such frames
+    (``implausible_timestamp``) before the link's sequence tracking adopts their stamps; this check
+    guards every other way samples come in (the in-process run).
     """
 
     def __init__(self):

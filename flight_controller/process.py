@@ -6,6 +6,16 @@ Every frame from the plant (sensor frames, step markers, heartbeats) must be sig
 key; unsigned, wrong-key, replayed and malformed frames are dropped and counted by reason
 (``rejected`` in the report). Its own heartbeats are signed too.
 
+Nothing stamped in the future is adopted: the sensor and step-marker decoders hold the controller's
+clock (:meth:`ControllerProcess._clock_ns`) and reject a frame stamped more than
+:data:`link.messages.MAX_AHEAD_NS` after it (``implausible_timestamp``) before the link's sequence
+tracking could take its stamp as the newest (heartbeats are liveness only: their decoder keeps
+no newest stamp, so theirs are not checked). A frame on a key that carries no sensor stream
+(realtime ``sensors/<other>``) is rejected as ``unexpected_key``; a frame inside a lockstep payload
+that is neither a sensor frame nor the step marker is rejected by the step decoder as malformed
+(``unexpected_msgid``, or ``not_mavlink2``/``truncated`` for a piece that is no frame). Neither is
+counted as received, so neither can make up for a missing sensor frame of a step.
+
 * ``lockstep``: tick when the plant's step marker has arrived together with every sensor frame
   the marker counts; the command carries the step's instant.
 * ``realtime``: a 100 Hz loop paced on the monotonic clock, ``phase`` after the sensor instants so
@@ -89,9 +99,11 @@ class ControllerProcess:
         self.sub_hb = Subscriber(session, keys.heartbeat("plant"), fifo=1000)
         self.sub_info = Subscriber(session, keys.telemetry("run_info"), ring=1)
         self.keys = keys
-        # everything from the plant must be signed with the run's key (link.messages: signing)
-        self.decoders = {keys.of(s.value): Decoder(s, key=signing_key) for s in _SENSOR_STREAMS}
-        self.dec_step = Decoder(Stream.STEP, key=signing_key)
+        # everything from the plant must be signed with the run's key (link.messages: signing), and
+        # stamped no later than the controller's clock allows
+        self.decoders = {keys.of(s.value): Decoder(s, key=signing_key, now_ns=self._clock_ns)
+                         for s in _SENSOR_STREAMS}
+        self.dec_step = Decoder(Stream.STEP, key=signing_key, now_ns=self._clock_ns)
         # the key each frame of a lockstep payload would have travelled on alone
         self._key_of_msg = by_msg_id({s: keys.of(s.value) for s in _SENSOR_STREAMS})
         self._step_msg = next(iter(by_msg_id({Stream.STEP: None})))
@@ -99,6 +111,7 @@ class ControllerProcess:
         # must still count
         self.dec_hb = Decoder(Stream.HEARTBEAT, key=signing_key, senders=[PLANT.address], drop_stale=False)
         self.frames_received = 0
+        self.unexpected_key = 0  # frames on a key of no sensor stream: rejected, not received
         self.sensor_latency_ns: list[int] = []
         self.sensor_to_command_ns: list[int] = []
         self.command_ticks_ns: list[int] = []
@@ -135,16 +148,29 @@ class ControllerProcess:
         self.pub_hb.put(self.enc.encode(Heartbeat(max(t_ns, 0), CONTROLLER.name, state)))
 
     # input -------------------------------------------------------------------------------------
+    def _clock_ns(self) -> int | None:
+        """The controller's clock for the decoders' far-future check, ns of bench time.
+
+        Lockstep: the instant of the step whose payload is being read (the last tick plus one
+        period); every genuine frame of it is stamped at or before it. Realtime: the bench time
+        now on the monotonic clock shared with the plant (None until the epoch is known: a
+        standalone controller takes it from the first sample)."""
+        if self.opt.mode == "lockstep":
+            return self._last_tick_ns + self.opt.tick_ns
+        return None if self._epoch is None else time.monotonic_ns() - self._epoch
+
     def _ingest(self, key: str, payload: bytes, receive_ns: int) -> None:
         """One sensor frame as received on ``key`` (in lockstep: the key it stands for)."""
         dec = self.decoders.get(key)
         if dec is None:
-            self.frames_received += 1
+            self.unexpected_key += 1
             return
-        security = dec.stats.rejected_security
+        untrusted = dec.stats.untrusted
         sample = dec.decode(payload)
-        if dec.stats.rejected_security != security:
-            return  # not the plant's (forged, replayed): counted by reason, and not as received
+        if dec.stats.untrusted != untrusted:
+            # not the plant's (forged, replayed) or stamped implausibly far ahead: counted by
+            # reason, and not as received
+            return
         self.frames_received += 1
         if sample is None:
             return
@@ -215,7 +241,7 @@ class ControllerProcess:
         self._lat_mark = len(self.sensor_latency_ns)
         self.pub_link.put(records.encode("link", now_ns, {
             "sent": [self.commands_sent], "received": [d.accepted for d in dec],
-            "rejected": sum(d.malformed + d.rejected_security for d in dec),
+            "rejected": sum(d.rejected for d in dec) + self.unexpected_key,
             "latency_ms": float(np.median(lat)) * 1e-6 if lat else float("nan"),
         }, component="controller", streams=["fins"], received_streams=[s.value for s in _SENSOR_STREAMS],
             latency_clock="wall" if self.opt.mode == "realtime" else "none (lockstep)", seq=self._link_seq))
@@ -278,10 +304,13 @@ class ControllerProcess:
             m = None
             for frame in split_frames(r.payload):
                 msg = frame_msg_id(frame)
-                if msg == step_msg:
+                key = key_of_msg.get(msg)
+                if key is not None:
+                    self._ingest(key, frame, r.receive_ns)
+                elif msg == step_msg:
                     m = self.dec_step.decode(frame)
-                else:  # a frame of no sensor stream: counted and dropped, like one on an unknown key
-                    self._ingest(key_of_msg.get(msg, ""), frame, r.receive_ns)
+                else:  # no frame of this payload's streams: the step decoder counts it as malformed
+                    self.dec_step.decode(frame)
             if m is None:
                 continue
             t_k = m.t_ns
@@ -351,13 +380,22 @@ class ControllerProcess:
             self._send(now, imu[0] if imu is not None else None, lateness)
 
     # report --------------------------------------------------------------------------------------
+    def _implausible(self) -> int:
+        """Frames stamped too far ahead: those the decoders rejected, plus samples they let through
+        that the latch refused (its clock is the last tick, the decoders' up to a tick later;
+        :class:`flight_controller.measurements.MeasurementLatch`). Each frame counts once."""
+        stats = [d.stats for d in self.decoders.values()] + [self.dec_step.stats, self.dec_hb.stats]
+        return sum(s.implausible_timestamp for s in stats) + self.side.latch.rejected_future
+
     def _rejected_by_reason(self) -> dict[str, int]:
         """Frames from the plant dropped: the security reasons of :class:`link.messages.DecodeStats`
-        one by one, ``implausible_timestamp`` (decoded, stamped too far ahead) and ``malformed``."""
+        one by one, ``implausible_timestamp`` (stamped too far ahead of the controller's clock),
+        ``malformed`` and ``unexpected_key`` (on a key of no sensor stream). Each frame counts once."""
         stats = [d.stats for d in self.decoders.values()] + [self.dec_step.stats, self.dec_hb.stats]
         out = {r: sum(getattr(s, r) for s in stats) for r in DecodeStats.SECURITY}
-        out["implausible_timestamp"] = self.side.latch.rejected_future
+        out["implausible_timestamp"] = self._implausible()
         out["malformed"] = sum(s.malformed for s in stats)
+        out["unexpected_key"] = self.unexpected_key
         return out
 
     def report(self, wall_s: float) -> dict:
@@ -374,14 +412,15 @@ class ControllerProcess:
             "frames_received": self.frames_received,
             "accepted": {k: s.accepted for k, s in dec.items()},
             "rejected_frames": sum(s.malformed + s.rejected_security for s in dec.values()),
-            # decoded, but stamped implausibly far ahead of the controller's clock: dropped
-            "implausible_timestamp": self.side.latch.rejected_future,
+            # stamped implausibly far ahead of the controller's clock: dropped
+            "implausible_timestamp": self._implausible(),
             "lost_frames": {k: s.lost for k, s in dec.items()},
             # every frame from the plant (sensor frames, step markers, heartbeats) dropped, by reason
             "rejected": self._rejected_by_reason(),
-            "rejected_by_stream": {**{k: s.malformed + s.rejected_security for k, s in dec.items()},
-                                   "step": self.dec_step.stats.malformed + self.dec_step.stats.rejected_security,
-                                   "heartbeat": self.dec_hb.stats.malformed + self.dec_hb.stats.rejected_security},
+            # by the decoder of each stream (the latch's implausible samples are not per stream)
+            "rejected_by_stream": {**{k: s.rejected for k, s in dec.items()},
+                                   "step": self.dec_step.stats.rejected, "heartbeat": self.dec_hb.stats.rejected,
+                                   "unexpected_key": self.unexpected_key},
             "sensor_latency_ms": percentiles_ms(self.sensor_latency_ns),
             "sensor_to_command_ms": percentiles_ms(self.sensor_to_command_ns),
             # median: the first ticks of a fresh process include loading the compiled law

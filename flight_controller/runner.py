@@ -51,6 +51,10 @@ class ControllerSide:
     ----------
     last : Command or None
         The law's full output of the last tick (estimate, mode, groups used), for telemetry.
+    rejected_samples : dict of str to int
+        Per measurement group, the samples the law rejected (implausible, or in the hold-off after
+        an implausible one: :mod:`flight_controller.watchdog`), each counted once however many
+        ticks it stayed the group's newest.
     """
 
     def __init__(self, law, u_trim_rad, *, lockstep: bool = False, groups: tuple[str, ...] = ()):
@@ -64,6 +68,8 @@ class ControllerSide:
         self.mode_ticks: dict[str, int] = {}
         self.failsafe_entries = 0
         self._last_mode: Mode | None = None
+        self.rejected_samples: dict[str, int] = {}
+        self._last_rejected_ns: dict[str, int] = {}
 
     def warm_up(self) -> None:
         """Run the law once on no data and reset it: a fresh process loads the compiled law now,
@@ -92,8 +98,11 @@ class ControllerSide:
         if self.law is None:
             self._count("PASSIVE")
             return self._command(now_ns, *self._trim_wire_rad, FinMode.PASSIVE)
-        c = self.law.step(now_ns, self.latch.snapshot())
+        measurements = self.latch.snapshot()
+        c = self.law.step(now_ns, measurements)
         self.last = c
+        if c.rejected:
+            self._count_rejected(c.rejected, measurements)
         law_mode = c.mode
         self._count(_MODE_NAMES[law_mode])
         if law_mode is Mode.FAILSAFE and self._last_mode is not Mode.FAILSAFE and self._last_mode is not None:
@@ -111,6 +120,13 @@ class ControllerSide:
             return from_normal(FinCommand, t_ns=now_ns, delta_fwd_rad=fwd_rad, delta_aft_rad=aft_rad, mode=mode,
                                lockstep=self.lockstep)
         return FinCommand(now_ns, fwd_rad, aft_rad, mode, self.lockstep)  # converts, or says what is wrong
+
+    def _count_rejected(self, groups: tuple[str, ...], measurements) -> None:
+        for g in groups:
+            stamp = measurements[g][0]
+            if self._last_rejected_ns.get(g) != stamp:
+                self._last_rejected_ns[g] = stamp
+                self.rejected_samples[g] = self.rejected_samples.get(g, 0) + 1
 
     def _count(self, mode: str) -> None:
         self.mode_ticks[mode] = self.mode_ticks.get(mode, 0) + 1

@@ -3,7 +3,14 @@
 Integers only (nanoseconds), shared by the float reference law and the fixed-point law so that
 both take the same decisions from the same messages.
 
-The bookkeeping lives in two int64 arrays (newest valid and last used stamp per group) so that
+A group that delivers an invalid sample (out of its bounds, non-finite, malformed) is distrusted
+for its timeout after it: its samples in that hold-off are rejected too, so that a sensor gone wild
+cannot slip the few samples that happen to fall inside the bounds into the estimate; the group
+goes stale and the law DEGRADED as for a lost sensor. A sample merely stamped ahead of the tick is
+rejected without a hold-off (clock skew is not a sick sensor).
+
+The bookkeeping lives in three int64 arrays (newest valid and last used stamp, end of the
+hold-off, per group) so that
 the compiled fixed-point tick (:func:`offer_kernel`, :func:`status_kernel`, called from
 ``flight_controller.law``) and the Python methods here share one state and one set of rules.
 "Never" is the stamp :data:`NEVER_NS`: tick times are limited to
@@ -34,7 +41,7 @@ class Verdict(enum.Enum):
 
     FUSE = "fuse"  #: new, valid and recent: correct the estimate with it
     IGNORE = "ignore"  #: valid but already used, older than one already used, or too old
-    REJECT = "reject"  #: invalid: bad timestamp, from the future, non-finite or out of bounds
+    REJECT = "reject"  #: invalid (bad timestamp, from the future, non-finite or out of bounds), or in the hold-off after an invalid one
 
 
 #: Latest admissible tick time (ns, about 146 years of bench time).
@@ -68,13 +75,17 @@ def kernel_stamp(stamp: int, now_ns: int) -> int:
 
 
 @numba.njit(cache=True)
-def offer_kernel(newest_valid, last_used, timeouts, index, stamp, now, valid):
+def offer_kernel(newest_valid, last_used, holdoff, timeouts, index, stamp, now, valid):
     """Verdict code for one sample of group ``index`` (see :meth:`Watchdog.offer`).
 
     ``stamp`` comes from :func:`kernel_stamp`; ``valid`` is False for an invalid sample or a
-    stamp that is not an integer. Updates ``newest_valid`` and ``last_used`` (int64, (G,)).
+    stamp that is not an integer. Updates ``newest_valid``, ``last_used`` and ``holdoff`` (the
+    tick until which the group is distrusted) (int64, (G,)).
     """
-    if not valid or stamp > now:
+    if not valid:
+        holdoff[index] = now + timeouts[index]
+        return CODE_REJECT
+    if stamp > now or now < holdoff[index]:
         return CODE_REJECT
     if stamp > newest_valid[index]:
         newest_valid[index] = stamp
@@ -117,6 +128,9 @@ class Watchdog:
     ----------
     newest_valid_ns, last_used_ns : ndarray of int64, shape (G,)
         Per group, the newest valid stamp seen and the stamp last fused (``NEVER_NS``: none).
+    holdoff_until_ns : ndarray of int64, shape (G,)
+        Per group, the tick before which its samples are rejected: the last invalid sample's tick
+        plus the group's timeout.
     timeouts : ndarray of int64, shape (G,)
         ``timeouts_ns`` as an array (for the kernels).
     """
@@ -139,6 +153,7 @@ class Watchdog:
         """Forget every sample (start-up state: FAILSAFE until the position group arrives)."""
         self.last_used_ns = np.full(len(self.names), NEVER_NS, dtype=np.int64)
         self.newest_valid_ns = np.full(len(self.names), NEVER_NS, dtype=np.int64)
+        self.holdoff_until_ns = np.full(len(self.names), NEVER_NS, dtype=np.int64)
         self.now_ns: int | None = None
 
     def begin_tick(self, now_ns) -> int:
@@ -156,7 +171,10 @@ class Watchdog:
     def offer(self, index: int, sample_ns, now_ns: int, valid: bool) -> Verdict:
         """Classify one sample of group ``index`` offered at tick ``now_ns``."""
         stamp = as_ns(sample_ns)
-        if not valid or stamp is None or stamp > now_ns:
+        if not valid or stamp is None:
+            self.holdoff_until_ns[index] = now_ns + self.timeouts_ns[index]
+            return Verdict.REJECT
+        if stamp > now_ns or now_ns < self.holdoff_until_ns[index]:
             return Verdict.REJECT
         if stamp < NEVER_NS:
             stamp = NEVER_NS  # equally stale, and representable

@@ -72,6 +72,12 @@ MAVLink link id (:data:`LINK_IDS`), so that every stream of a sender has its own
 A :class:`Decoder` given the key admits only frames signed with it; fin commands must be signed.
 A signed stream cannot be reordered: a frame older than the last accepted one of its stream is
 ``replayed`` (a wall-time link that reorders or duplicates frames shows them there).
+
+Receiver clock: a :class:`Decoder` given ``now_ns`` (the receiver's clock on the bench time base)
+rejects a frame whose sample time is more than ``max_ahead_ns`` (default :data:`MAX_AHEAD_NS`)
+after it as ``implausible_timestamp``, before the frame's stamp is taken into sequence tracking or
+the signing replay state: no sensor measures the future, and a frame stamped far ahead that were
+adopted would make every genuine frame after it stale (``late``).
 """
 
 from __future__ import annotations
@@ -96,7 +102,7 @@ __all__ = [
     "Stream", "Encoder", "Decoder", "DecodeStats", "FrameInfo", "quantize", "quantize_reference", "stream_of",
     "ImuSample", "AttitudeSample", "DgpsSample", "FinCommand", "TruthSample", "Heartbeat", "StepMarker",
     "FinMode", "State", "Component", "PLANT", "CONTROLLER", "COMPONENTS",
-    "G0_MPS2", "IMU_FIELDS_UPDATED", "FIN_MODE_FLAGS", "LINK_IDS",
+    "G0_MPS2", "IMU_FIELDS_UPDATED", "FIN_MODE_FLAGS", "LINK_IDS", "MAX_AHEAD_NS",
 ]
 
 G0_MPS2 = 9.80665  # standard gravity: 1 mG = G0_MPS2 / 1000 m/s^2
@@ -114,6 +120,13 @@ _HEARTBEAT_BASE_MODE = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | _HIL
 _GPS_WEEK_MS = 7 * 24 * 3600 * 1000
 _FLT_MAX = 3.4028234663852886e38
 _PI_F32 = struct.unpack("<f", struct.pack("<f", math.pi))[0]  # float32(pi), just above pi
+
+#: How far a frame's sample time may be ahead of the receiver's clock, ns (100 ms): beyond it the
+#: stamp is implausible (the one bound of the bench: decoders, the controller's measurement latch,
+#: the plant's command acceptance). Genuine frames are never ahead in lockstep (each is stamped at
+#: or before the step it travels with) and by well under a tick in realtime (one monotonic clock,
+#: one epoch); the margin covers an epoch set a little ahead and a slow receiver.
+MAX_AHEAD_NS = 100_000_000
 
 
 class Stream(enum.Enum):
@@ -551,9 +564,11 @@ class DecodeStats(SequenceStats):
     (sender address not allowed on this stream), ``unsigned`` (no signature where one is required),
     ``replayed`` (genuine signature, timestamp not newer than the stream's last, or a new stream
     more than 60 s old), ``bad_signature`` (wrong key or altered signed frame), ``unpack_error``,
-    ``invalid_value`` (decoded values not a valid sample). Then, from sequence tracking of accepted
-    frames: ``duplicate`` and ``late`` (dropped when the decoder drops stale frames), ``lost`` (gaps,
-    not a rejection), ``restarts``, ``in_order``. ``accepted`` counts samples returned.
+    ``invalid_value`` (decoded values not a valid sample), ``implausible_timestamp`` (sample time
+    more than ``max_ahead_ns`` after the receiver's clock; only a decoder given a clock checks it).
+    Then, from sequence tracking of accepted frames: ``duplicate`` and ``late`` (dropped when the
+    decoder drops stale frames), ``lost`` (gaps, not a rejection), ``restarts``, ``in_order``.
+    ``accepted`` counts samples returned.
     """
 
     accepted: int = 0
@@ -569,6 +584,7 @@ class DecodeStats(SequenceStats):
     bad_signature: int = 0
     unpack_error: int = 0
     invalid_value: int = 0
+    implausible_timestamp: int = 0
 
     MALFORMED = ("not_mavlink2", "truncated", "bad_length", "bad_flags", "unexpected_msgid", "bad_crc",
                  "unpack_error", "invalid_value")
@@ -583,6 +599,17 @@ class DecodeStats(SequenceStats):
     def rejected_security(self) -> int:
         """Frames dropped for failing source or signature checks (``rejected_commands``)."""
         return sum(getattr(self, k) for k in self.SECURITY)
+
+    @property
+    def untrusted(self) -> int:
+        """Frames dropped though well formed: :attr:`rejected_security` plus ``implausible_timestamp``
+        (authentic perhaps, but not to be acted on)."""
+        return self.rejected_security + self.implausible_timestamp
+
+    @property
+    def rejected(self) -> int:
+        """Every frame rejected, whatever the reason (stale frames dropped by tracking not included)."""
+        return self.malformed + self.untrusted
 
     def as_dict(self) -> dict[str, int]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
@@ -619,6 +646,13 @@ class Decoder:
         sender. With signing, the signature's replay check already rejects both.
     signing_timestamp : int, optional
         Receiver clock for the new-stream rule (default: wall clock now).
+    now_ns : callable () -> int or None, optional
+        The receiver's clock, ns of bench time (the sample times' base), read once per decoded
+        frame. A frame stamped more than ``max_ahead_ns`` after it is ``implausible_timestamp``;
+        None (no clock, or the callable returning None: the receiver's clock is not known yet)
+        checks nothing.
+    max_ahead_ns : int
+        The bound, ns (>= 0; default :data:`MAX_AHEAD_NS`).
 
     Notes
     -----
@@ -626,12 +660,15 @@ class Decoder:
     A decoder keeps per-sender state and is not thread-safe: use one per subscriber.
     A forged frame cannot spoil the replay state: pymavlink records a stream's timestamp before it
     checks the hash, so the decoder puts the previous value back when a signature fails (otherwise
-    one forged frame with a huge timestamp would lock the genuine sender out).
+    one forged frame with a huge timestamp would lock the genuine sender out). For the same reason
+    a frame rejected as ``implausible_timestamp`` leaves the replay state and the receiver's
+    signing timestamp as they were.
     """
 
     def __init__(self, streams: Stream | Iterable[Stream], *, key: SigningKey | None = None,
                  period_ns: int | None = None, senders: Iterable[tuple[int, int]] | None = None,
-                 drop_stale: bool = True, signing_timestamp: int | None = None):
+                 drop_stale: bool = True, signing_timestamp: int | None = None,
+                 now_ns: Callable[[], int | None] | None = None, max_ahead_ns: int = MAX_AHEAD_NS):
         streams = (streams,) if isinstance(streams, Stream) else tuple(streams)
         if not streams:
             raise ValueError("a Decoder needs at least one stream")
@@ -646,11 +683,20 @@ class Decoder:
         if key is not None:
             configure_receiver(self._mav, key, timestamp=signing_timestamp)
             self._checker = SignatureChecker(key)
+        if type(max_ahead_ns) is not int or max_ahead_ns < 0:
+            raise ValueError(f"max_ahead_ns must be an int >= 0 (ns), got {max_ahead_ns!r}")
+        self._now_ns = now_ns
+        self._max_ahead_ns = max_ahead_ns
         self._period_ns = period_ns
         self._drop_stale = drop_stale
         self._trackers: dict[tuple[int, int], SequenceTracker] = {}
         self.stats = DecodeStats()
         self.last_frame: FrameInfo | None = None
+
+    @property
+    def max_ahead_ns(self) -> int:
+        """How far ahead of the receiver's clock a frame may be stamped, ns."""
+        return self._max_ahead_ns
 
     def decode(self, buf: bytes | bytearray | memoryview) -> Sample | None:
         """The sample in ``buf``, or None when the frame is rejected (and counted in :attr:`stats`)."""
@@ -692,13 +738,20 @@ class Decoder:
             return "unexpected_source", None
         if self._key is not None and not signed:
             return "unsigned", None
-        msg, reason = self._unpack_signed(buf, src) if self._key is not None else self._unpack(buf)
+        replay_state = self._replay_state(buf, src) if self._key is not None else None
+        msg, reason = self._unpack_signed(buf, src, replay_state) if self._key is not None else self._unpack(buf)
         if reason is not None:
             return reason, None
         try:
             sample = codec.unpack(msg, src)
         except (_Invalid, ValueError, TypeError):
             return "invalid_value", None
+        if self._now_ns is not None:
+            now = self._now_ns()
+            if now is not None and sample.t_ns > now + self._max_ahead_ns:
+                if replay_state is not None:  # nothing of the frame is adopted (class notes)
+                    self._restore(replay_state)
+                return "implausible_timestamp", None
         tracker = self._trackers.get(src)
         if tracker is None:
             tracker = self._trackers[src] = SequenceTracker(self._period_ns, stats=self.stats)
@@ -715,10 +768,24 @@ class Decoder:
         except (mav.MAVError, struct.error, ValueError, TypeError, IndexError):
             return None, "unpack_error"
 
-    def _unpack_signed(self, buf: bytes, src: tuple[int, int]):
+    def _replay_state(self, buf: bytes, src: tuple[int, int]) -> tuple:
+        """What checking ``buf``'s signature may change: (stream key, its timestamp or None, the
+        receiver's signing timestamp)."""
         signing = self._mav.signing
         stream_key = (buf[-13], src[0], src[1])
-        previous = signing.stream_timestamps.get(stream_key)
+        return stream_key, signing.stream_timestamps.get(stream_key), signing.timestamp
+
+    def _restore(self, state: tuple) -> None:
+        signing = self._mav.signing
+        stream_key, previous, timestamp = state
+        if previous is None:
+            signing.stream_timestamps.pop(stream_key, None)
+        else:
+            signing.stream_timestamps[stream_key] = previous
+        signing.timestamp = timestamp
+
+    def _unpack_signed(self, buf: bytes, src: tuple[int, int], state: tuple):
+        signing = self._mav.signing
         bad_before = signing.badsig_count
         msg, reason = self._unpack(buf)
         if reason is None:
@@ -726,8 +793,5 @@ class Decoder:
         if signing.badsig_count == bad_before:
             return None, reason
         # restore the replay state a forged frame may have advanced (see class notes)
-        if previous is None:
-            signing.stream_timestamps.pop(stream_key, None)
-        else:
-            signing.stream_timestamps[stream_key] = previous
+        self._restore(state)
         return None, ("replayed" if self._checker.authentic(buf, *src) else "bad_signature")

@@ -17,8 +17,11 @@ Key sources
   the environment variable).
 
 Whatever the source, that key is the run's *secret*: each process signs and verifies with the
-key derived from it for the run (:meth:`SigningKey.for_run`, HKDF-SHA256 with the run's key
-prefix), so frames captured in one run are refused in every other.
+keys derived from it for the run (:meth:`SigningKey.for_run`, HKDF-SHA256 with the run's key
+prefix), so frames captured in one run are refused in every other; and each direction of the
+link has its own key (:meth:`SigningKey.for_direction`): the plant signs with the up key, the
+controller with the down key, and the recorder, given the up key alone, verifies the plant's
+frames without being able to forge a command.
 
 pymavlink behaviour worth knowing (measured, see docs/physics.md): a receiver *without* a key accepts
 signed frames without checking them, so the command receiver must always be given the key.
@@ -47,8 +50,11 @@ SIGNING_EPOCH_UNIX_S = 1_420_070_400
 NEW_STREAM_WINDOW = 6000 * 1000
 
 
-#: HKDF salt of the per-run link keys (:meth:`SigningKey.for_run`)
+#: HKDF salt of the per-run link keys (:meth:`SigningKey.for_run`, :meth:`SigningKey.for_direction`)
 RUN_KEY_SALT = b"drogue-hil link key v1"
+#: The two directions of a run's link, each with a key of its own (:meth:`SigningKey.for_direction`):
+#: plant to controller and recorder, controller to plant.
+DIRECTIONS = ("up", "down")
 
 
 def hkdf_sha256(ikm: bytes, salt: bytes, info: bytes, length: int) -> bytes:
@@ -171,6 +177,18 @@ class SigningKey:
         if not isinstance(run_prefix, str) or not run_prefix:
             raise SigningKeyError(f"a run's key needs its key prefix, got {run_prefix!r}")
         return SigningKey(hkdf_sha256(self.secret, RUN_KEY_SALT, run_prefix.encode(), KEY_LEN))
+
+    def for_direction(self, direction: str) -> SigningKey:
+        """The key of one direction of a run's link, from the run's key (:meth:`for_run`):
+        HKDF-SHA256 with info ``direction``, one of :data:`DIRECTIONS`.
+
+        ``"up"`` signs what the plant sends (sensor frames, step markers, its heartbeats, truth),
+        ``"down"`` what the controller sends (fin commands, its heartbeats). A process given only
+        the up key (the recorder) verifies the plant's frames and cannot forge a command.
+        """
+        if direction not in DIRECTIONS:
+            raise SigningKeyError(f"a link direction is one of {DIRECTIONS}, got {direction!r}")
+        return SigningKey(hkdf_sha256(self.secret, RUN_KEY_SALT, direction.encode(), KEY_LEN))
 
     def write(self, path: str | os.PathLike) -> Path:
         """Write the key as hex to a new file readable by the owner only (mode 0600)."""

@@ -24,26 +24,26 @@ from .model import HoseDrogueModel, StateLayout, Work, make_work, quaternion_off
 class Truth:
     """Plant truth at one instant (tanker axes unless the name says otherwise).
 
-    t_ns : int, sim time. p_D_T : (3,) drogue (last node) position, m. v_D_T : (3,) its velocity, m/s.
-    q_TB : (4,) attitude. w_B : (3,) body rates, rad/s. alpha_beta_rad : (2,).
+    t_ns : int, sim time. p_TD_T : (3,) drogue (last node) position, m. v_TD_T : (3,) its velocity, m/s.
+    q_TD : (4,) attitude. omega_D : (3,) body rates, rad/s. alpha_beta_rad : (2,).
     nodes_T : (n+1, 3) hose node positions incl. the tow point, m. tension_n : (n,) link tensions, N.
-    F_aero_T : (3,) drogue aerodynamic force, N. M_aero_B : (3,) moment, N m.
-    w_air_D_T : (3,) air velocity at the drogue, m/s. a_D_T : (3,) drogue acceleration, m/s^2.
+    F_aero_T : (3,) drogue aerodynamic force, N. M_aero_D : (3,) moment, N m.
+    w_air_D_T : (3,) air velocity at the drogue, m/s. a_TD_T : (3,) drogue acceleration, m/s^2.
     fin_rad : (2,) shaft angles (forward, aft), rad. fin_coef : (6,) fin increments in use.
     """
 
     t_ns: int
-    p_D_T: np.ndarray
-    v_D_T: np.ndarray
-    q_TB: np.ndarray
-    w_B: np.ndarray
+    p_TD_T: np.ndarray
+    v_TD_T: np.ndarray
+    q_TD: np.ndarray
+    omega_D: np.ndarray
     alpha_beta_rad: np.ndarray
     nodes_T: np.ndarray
     tension_n: np.ndarray
     F_aero_T: np.ndarray
-    M_aero_B: np.ndarray
+    M_aero_D: np.ndarray
     w_air_D_T: np.ndarray
-    a_D_T: np.ndarray
+    a_TD_T: np.ndarray
     fin_rad: np.ndarray
     fin_coef: np.ndarray
 
@@ -182,10 +182,10 @@ class Plant:
         P, V, q, w = unpack_state(self.y, n)
         wk = self.work
         return Truth(
-            t_ns=self.t_ns, p_D_T=P[-1].copy(), v_D_T=V[-1].copy(), q_TB=q.copy(), w_B=w.copy(),
+            t_ns=self.t_ns, p_TD_T=P[-1].copy(), v_TD_T=V[-1].copy(), q_TD=q.copy(), omega_D=w.copy(),
             alpha_beta_rad=wk.alpha_beta.copy(), nodes_T=wk.P.copy(), tension_n=wk.tension.copy(),
-            F_aero_T=wk.F_aero_T.copy(), M_aero_B=wk.M_aero_B.copy(), w_air_D_T=self._drogue_air(),
-            a_D_T=wk.A[n].copy(),
+            F_aero_T=wk.F_aero_T.copy(), M_aero_D=wk.M_aero_B.copy(), w_air_D_T=self._drogue_air(),
+            a_TD_T=wk.A[n].copy(),
             fin_rad=(self.actuators.state.angle_rad.copy() if self.actuators is not None else np.zeros(2)),
             fin_coef=self.fin_coef.copy(),
         )

@@ -16,7 +16,10 @@ command within ``peer_timeout_s``; realtime: no heartbeat), the plant flies on i
 end of the scenario and reports it. Every frame the plant sends (sensor frames, step markers,
 heartbeats, truth) is signed with the run's key, each stream on its own MAVLink link id
 (:data:`link.messages.LINK_IDS`). Commands and the controller's heartbeats must be signed with it;
-unsigned, wrong-key, replayed and malformed frames are counted and dropped.
+unsigned, wrong-key, replayed and malformed frames are counted and dropped. A command stamped more
+than :data:`link.messages.MAX_AHEAD_NS` after the plant's clock (:meth:`PlantProcess._clock_ns`)
+is dropped too (``implausible_timestamp``), before its stamp is adopted: one such command would
+otherwise make every genuine command after it stale.
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ from link import records
 from link.clock import Pacer, freeze_setup, gc_quiet, percentiles_ms, realtime_scheduling, thread_scheduling
 from link.impairments import NONE, LinkProfile
 from link.keys import Keys
-from link.messages import Decoder, Encoder, Stream, stream_of
+from link.messages import DecodeStats, Decoder, Encoder, Stream, stream_of
 from link.samples import CONTROLLER, PLANT, FinCommand, Heartbeat, State, StepMarker
 from link.signing import SigningKey
 from link.transport import ImpairedPublisher, Publisher, Subscriber, join_frames
@@ -142,7 +145,8 @@ class PlantProcess:
         self.sub_cmd = (Subscriber(session, keys.fins, fifo=10_000) if realtime
                         else Subscriber(session, keys.fins, channel=10_000))
         self.sub_hb = Subscriber(session, keys.heartbeat("controller"), ring=4)
-        self.dec_cmd = Decoder(Stream.FINS, key=signing_key)
+        self.epoch_ns: int | None = None  # monotonic time of bench time 0 (set when the processes meet)
+        self.dec_cmd = Decoder(Stream.FINS, key=signing_key, now_ns=self._clock_ns)
         # liveness, not data: a repeated stamp (the POWEROFF beat right after the last periodic one)
         # must still count
         self.dec_hb = Decoder(Stream.HEARTBEAT, key=signing_key, senders=[CONTROLLER.address], drop_stale=False)
@@ -240,11 +244,24 @@ class PlantProcess:
                 return
             time.sleep(0.002)  # polling two queues, bounded by the deadline above
 
+    def _clock_ns(self) -> int | None:
+        """The plant's clock for accepting commands, ns of bench time: the sim time in lockstep
+        (a command answers the step the plant waits at), the bench time now on the monotonic clock
+        in realtime (commands carry the controller's tick time on the shared epoch; the plant's
+        sim time may lag it). None before the epoch is set."""
+        if self.opt.mode == "lockstep":
+            return self.side.t_ns
+        return None if self.epoch_ns is None else time.monotonic_ns() - self.epoch_ns
+
     def _decode_command(self, payload: bytes) -> FinCommand | None:
-        before = self.dec_cmd.stats.rejected_security
+        st = self.dec_cmd.stats
+        security, implausible = st.rejected_security, st.implausible_timestamp
         cmd = self.dec_cmd.decode(payload)
-        if cmd is None and self.dec_cmd.stats.rejected_security > before:
+        if cmd is None and st.rejected_security > security:
             self.event(self.side.t_ns, "warning", "plant: rejected a fin command that failed authentication")
+        elif cmd is None and st.implausible_timestamp > implausible:
+            self.event(self.side.t_ns, "warning", "plant: rejected a fin command stamped more than "
+                       f"{self.dec_cmd.max_ahead_ns * 1e-6:g} ms ahead of the plant's clock")
         if cmd is not None:
             self._last_command_ns = self.side.t_ns
         return cmd
@@ -263,7 +280,7 @@ class PlantProcess:
                 self._link_lat_mark = len(self.command_latency_ns)
             self.pub_link.put(records.encode("link", t_ns, {
                 "sent": sent, "received": [self.dec_cmd.stats.accepted],
-                "rejected": self.dec_cmd.stats.rejected_security + self.dec_cmd.stats.malformed,
+                "rejected": self.dec_cmd.stats.rejected,
                 "latency_ms": float(np.median(lat)) * 1e-6 if len(lat) else float("nan"),
             }, component="plant", streams=[s.value for s in _SENSOR_STREAMS], received_streams=["fins"],
                 latency_clock="sim" if self.opt.mode == "lockstep" else "wall", seq=self._link_seq))
@@ -392,7 +409,7 @@ class PlantProcess:
                 if cmd is None:
                     continue
                 self.command_latency_ns.append(r.receive_ns - epoch - cmd.t_ns)
-                if side.apply_command(cmd):
+                if side.apply_command(cmd, self._clock_ns()):
                     self.applied_t_ns.append(cmd.t_ns)
                     self.applied_after_ns.append(time.monotonic_ns() - epoch - cmd.t_ns)
             if side.t_ns % side.record_ns == output_phase or side.t_ns >= side.end_ns:
@@ -440,8 +457,12 @@ class PlantProcess:
             "command_applied_ms": percentiles_ms(self.applied_after_ns),
             "commands_after_end": self.commands_after_end,
             "decoder": self.dec_cmd.stats.as_dict(),
-            "rejected_commands": self.dec_cmd.stats.rejected_security,
+            # commands dropped though well formed: failed authentication, or stamped too far ahead
+            "rejected_commands": self.dec_cmd.stats.untrusted,
             "malformed_commands": self.dec_cmd.stats.malformed,
+            # every command frame dropped, by reason (the controller report's ``rejected``
+            # vocabulary); ``implausible_timestamp`` includes those the plant side refused
+            "rejected_commands_by_reason": self._rejected_by_reason(),
             "heartbeat_decoder": self.dec_hb.stats.as_dict(),
             # controller heartbeats dropped: unsigned, wrong key, replayed, wrong sender, malformed
             "rejected_heartbeats": self.dec_hb.stats.rejected_security + self.dec_hb.stats.malformed,
@@ -449,6 +470,15 @@ class PlantProcess:
             "pid": os.getpid(),
             "_per_command": {"t_ns": self.applied_t_ns, "applied_after_ns": self.applied_after_ns},
         }
+
+    def _rejected_by_reason(self) -> dict[str, int]:
+        """Command frames dropped: the security reasons one by one, ``implausible_timestamp`` (by the
+        decoder, plus any the plant side refused: ``commands.implausible_timestamp``) and ``malformed``."""
+        st = self.dec_cmd.stats
+        out = {r: getattr(st, r) for r in DecodeStats.SECURITY}
+        out["implausible_timestamp"] = st.implausible_timestamp + self.side.commands.implausible_timestamp
+        out["malformed"] = st.malformed
+        return out
 
     def close(self) -> None:
         for p in self.pubs.values():

@@ -738,7 +738,8 @@ def test_compiled_kernels_use_no_floating_point():
         0.94, (math.radians(-43.3), math.radians(46.7)), math.radians(10.0), math.radians(170.0))).with_limit(1 << 28)
     assert alloc.dtype == np.int64
     gains = core._gains._replace(allocation=alloc)
-    wd_scratch = wd._replace(newest_valid=wd.newest_valid.copy(), last_used=wd.last_used.copy())
+    wd_scratch = wd._replace(newest_valid=wd.newest_valid.copy(), last_used=wd.last_used.copy(),
+                             holdoff=wd.holdoff.copy())
     for kernel in (allocation_module.allocate_bam, allocation_module.equivalent_bam, allocation_module.atan2_bam,
                    allocation_module.sincos_bam, allocation_module.isqrt):
         assert kernel in kernels
@@ -747,7 +748,7 @@ def test_compiled_kernels_use_no_floating_point():
            + _fresh_llvm(allocation_module.allocate_bam, 12345, -67890, alloc)
            + _fresh_llvm(allocation_module.equivalent_bam, 1 << 30, 3 << 30, alloc, -(1 << 31), (1 << 31) - 1)
            + _fresh_llvm(watchdog_module.offer_kernel, wd.newest_valid.copy(), wd.last_used.copy(),
-                         wd.timeouts, 0, 5, TICK_NS, True)
+                         wd.holdoff.copy(), wd.timeouts, 0, 5, TICK_NS, True)
            + _fresh_llvm(watchdog_module.status_kernel, wd.newest_valid, wd.timeouts, 0, 7, TICK_NS))
     assert irs and all("define" in ir for ir in irs)  # real IR, so the scan below can fail
     for ir in irs:

@@ -201,10 +201,14 @@ class ListWatchdog:
         self.timeouts, self.fs, self.fs_timeout = timeouts, failsafe_index, failsafe_timeout
         self.newest = [None] * len(timeouts)
         self.used = [None] * len(timeouts)
+        self.distrusted_until = [None] * len(timeouts)  # the hold-off after an invalid sample
 
     def offer(self, i, stamp, now, valid):
         stamp = wd_module.as_ns(stamp)
-        if not valid or stamp is None or stamp > now:
+        if not valid or stamp is None:
+            self.distrusted_until[i] = now + self.timeouts[i]
+            return Verdict.REJECT
+        if stamp > now or (self.distrusted_until[i] is not None and now < self.distrusted_until[i]):
             return Verdict.REJECT
         if self.newest[i] is None or stamp > self.newest[i]:
             self.newest[i] = stamp

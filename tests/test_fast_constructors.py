@@ -44,7 +44,7 @@ def test_borrowed_truth_holds_the_callers_arrays_and_the_constructors_values():
     v_all = views(y)
     tr = SensorTruth.borrowed(*v_all, G0)
     ref = SensorTruth(*v_all, G0)
-    for name, v in zip(("p_D_T", "a_D_T", "q_TB", "w_B"), v_all):
+    for name, v in zip(("p_TD_T", "a_TD_T", "q_TD", "omega_D"), v_all):
         assert getattr(tr, name) is v  # no copy
         assert getattr(ref, name) is not v and np.array_equal(getattr(ref, name), v)
     assert tr.g_mps2 == ref.g_mps2 == G0
@@ -73,16 +73,16 @@ def test_suites_fed_borrowed_and_copied_truths_emit_equal_samples():
 def test_borrowed_takes_the_constructor_for_other_arguments(change):
     args = change(views(state()))
     tr = SensorTruth.borrowed(*args, G0)
-    assert tr.p_D_T is not args[0] and tr.p_D_T.dtype == np.float64
-    assert np.array_equal(tr.p_D_T, np.asarray(args[0], dtype=float))
+    assert tr.p_TD_T is not args[0] and tr.p_TD_T.dtype == np.float64
+    assert np.array_equal(tr.p_TD_T, np.asarray(args[0], dtype=float))
     assert type(SensorTruth.borrowed(*views(state()), 9).g_mps2) is float  # an int g is converted
 
 
 @pytest.mark.parametrize("bad, match", [
-    (lambda y: y.__setitem__(1, math.nan), r"SensorTruth\.p_D_T must be finite, got \[-20\.0, nan, 8\.0\]"),
-    (lambda y: y.__setitem__(4, math.inf), r"SensorTruth\.a_D_T must be finite"),
-    (lambda y: y.__setitem__(6, 2.0), r"SensorTruth\.q_TB must be a unit quaternion, got norm 2\.0"),
-    (lambda y: y.__setitem__(12, -math.inf), r"SensorTruth\.w_B must be finite"),
+    (lambda y: y.__setitem__(1, math.nan), r"SensorTruth\.p_TD_T must be finite, got \[-20\.0, nan, 8\.0\]"),
+    (lambda y: y.__setitem__(4, math.inf), r"SensorTruth\.a_TD_T must be finite"),
+    (lambda y: y.__setitem__(6, 2.0), r"SensorTruth\.q_TD must be a unit quaternion, got norm 2\.0"),
+    (lambda y: y.__setitem__(12, -math.inf), r"SensorTruth\.omega_D must be finite"),
 ])
 def test_borrowed_rejects_what_the_constructor_rejects_with_its_message(bad, match):
     y = state()
@@ -94,7 +94,7 @@ def test_borrowed_rejects_what_the_constructor_rejects_with_its_message(bad, mat
 
 def test_borrowed_rejects_wrong_shapes_and_gravity_as_the_constructor_does():
     y = state()
-    with pytest.raises(ValueError, match=r"SensorTruth\.a_D_T must have shape \(3,\), got \(4,\)"):
+    with pytest.raises(ValueError, match=r"SensorTruth\.a_TD_T must have shape \(3,\), got \(4,\)"):
         SensorTruth.borrowed(y[0:3], y[3:7], y[6:10], y[10:13], G0)
     with pytest.raises(ValueError, match="SensorTruth.g_mps2"):
         SensorTruth.borrowed(*views(y), math.nan)
@@ -163,7 +163,7 @@ class _FakeLaw:
         self.u_rad, self.mode = np.asarray(u_rad, dtype=float), mode
 
     def step(self, now_ns, measurements):
-        return SimpleNamespace(u_rad=self.u_rad, mode=self.mode)
+        return SimpleNamespace(u_rad=self.u_rad, mode=self.mode, rejected=())
 
 
 @pytest.mark.parametrize("law, mode", [

@@ -89,3 +89,84 @@ def test_the_launcher_counts_them_as_received(reports, tmp_path):
     down = launcher.summary(1.0, None)["link"]["down"]
     assert down["sent"] == reports["controller"]["commands_sent"]
     assert down["received"] == down["sent"] and down["lost"] == 0
+
+
+def _launcher(tmp_path, reports: dict, children: dict | None = None):
+    """A launcher whose children left ``reports`` (name -> report or None) and are ``children``."""
+    from drogue_hil.launcher import Launcher, RunOptions
+
+    cfg = load_config(resolve_scenario_path("wake"))
+    launcher = Launcher(cfg, RunOptions(scenario="wake", mode="lockstep", out_dir=tmp_path, record=False, quiet=True))
+    launcher._report = lambda name: reports.get(name)
+    launcher.children = dict(children or {})
+    return launcher
+
+
+def _killed_child(tmp_path, name: str, report_text: str | None = None):
+    """A launcher child whose process really died of SIGKILL (its report, if any, left behind)."""
+    import subprocess
+    import sys
+
+    from drogue_hil.launcher import Child
+
+    proc = subprocess.Popen([sys.executable, "-c", "import os, signal; os.kill(os.getpid(), signal.SIGKILL)"])
+    proc.wait(timeout=60)
+    report = tmp_path / f"{name}.json"
+    if report_text is not None:
+        report.write_text(report_text)
+    return Child(name=name, argv=[], report=report, log=tmp_path / f"{name}.log", proc=proc)
+
+
+def test_a_missing_controller_report_leaves_its_counts_unknown_not_zero(reports, tmp_path):
+    """A killed controller writes no report: what only it could count is null, what the plant saw
+    stays counted, and the summary keeps every key of a complete one."""
+    plant = dict(reports["plant"], seed=1)
+    full = _launcher(tmp_path, {"plant": plant, "controller": reports["controller"]}).summary(1.0, None)
+    killed = {"controller": _killed_child(tmp_path, "controller")}
+    s = _launcher(tmp_path, {"plant": plant}, killed).summary(1.0, None)
+    assert set(s) == set(full)
+    up, down = s["link"]["up"], s["link"]["down"]
+    assert up["sent"] == full["link"]["up"]["sent"] > 0 and up["received"] is None and up["lost"] is None
+    assert down["sent"] is None and down["lost"] is None
+    assert down["received"] == full["link"]["down"]["received"] > 0
+    assert s["failsafe"]["controller_entries"] is None and s["failsafe_events"] is None
+    assert s["failsafe"]["plant_events"] == full["failsafe"]["plant_events"]
+    assert s["malformed_frames"] == {"commands": full["malformed_frames"]["commands"], "sensors": None}
+    assert s["rejected_sensor_frames"] is None and full["rejected_sensor_frames"] == 0
+    assert s["failed"] and any("controller ended (killed by SIGKILL)" in f for f in s["failures"])
+    assert not full["failed"] and full["failures"] == [] and full["error"] is None
+
+
+def test_a_missing_plant_report_still_gives_every_key(reports, tmp_path):
+    plant = dict(reports["plant"], seed=1)
+    full = _launcher(tmp_path, {"plant": plant, "controller": reports["controller"]}).summary(1.0, None)
+    s = _launcher(tmp_path, {"controller": reports["controller"]}).summary(1.0, None)
+    assert set(s) == set(full)
+    assert s["peak_deviation_m"] is None and s["trajectory_digest"] is None and s["rejected_commands"] is None
+    assert s["link"]["up"]["sent"] is None and s["link"]["down"]["received"] is None
+    assert s["link"]["down"]["sent"] == reports["controller"]["commands_sent"]
+    assert s["failed"] and s["failures"] == ["the plant wrote no report (see its log)"]
+
+
+def test_a_killed_recorder_is_named_with_how_it_ended(reports, tmp_path):
+    """The recorder's statistics of its last flush survive it, without a ``stopped_by``: the
+    failure says how the process ended, not "stopped (None)"."""
+    rec = _killed_child(tmp_path, "recorder", '{"keys": {}}')
+    s = _launcher(tmp_path, {"plant": dict(reports["plant"], seed=1), "controller": reports["controller"],
+                             "recorder": {"keys": {"telemetry/plant": {"seq_lost": 3}}}}, {"recorder": rec}).summary(1.0, None)
+    assert s["telemetry_dropped"] == 3
+    (cause,) = s["failures"]
+    assert "recording incomplete: the recorder ended (killed by SIGKILL) without a word" in cause
+    assert "None" not in cause
+
+
+def test_the_human_summary_says_what_is_unknown_and_what_was_rejected(reports, tmp_path):
+    from drogue_hil.commands.run import human
+
+    plant = dict(reports["plant"], seed=1)
+    ctrl = dict(reports["controller"], rejected={"unsigned": 2, "bad_signature": 0, "replayed": 1})
+    text = human(_launcher(tmp_path, {"plant": plant, "controller": ctrl}).summary(1.0, None))
+    assert "rejected frames from the plant 3 (unsigned 2, replayed 1)" in text
+    assert "telemetry records dropped unknown" in text  # no recorder ran
+    text = human(_launcher(tmp_path, {"plant": plant}).summary(1.0, None))
+    assert "received unknown, lost unknown" in text and "fail-safe events unknown" in text

@@ -24,7 +24,7 @@ P_REL = 1e-6  # two-sided probability of a chi-square bound failing by chance (f
 
 
 def truth(q=LEVEL, a=(0.0, 0.0, 0.0), w=(0.0, 0.0, 0.0), p=(-20.0, 1.0, 8.0), g=G0) -> SensorTruth:
-    return SensorTruth(p_D_T=p, a_D_T=a, q_TB=q, w_B=w, g_mps2=g)
+    return SensorTruth(p_TD_T=p, a_TD_T=a, q_TD=q, omega_D=w, g_mps2=g)
 
 
 def suite(params=None, seed=7, **kw) -> SensorSuite:
@@ -181,9 +181,9 @@ def test_imu_white_noise_matches_density_times_sqrt_rate():
     tr = truth(q=quat_from_euler(0.1, -0.2, 0.3), a=(0.5, -0.2, 0.1), w=(0.2, 0.1, -0.3))
     s = suite(no_quant())
     imu = collect(s, tr, ImuSample, 20_000)
-    f_true = specific_force(tr.q_TB, tr.a_D_T, G0)
+    f_true = specific_force(tr.q_TD, tr.a_TD_T, G0)
     err_f = np.array([x.f_D for x in imu]) - f_true
-    err_w = np.array([x.omega_D for x in imu]) - tr.w_B
+    err_w = np.array([x.omega_D for x in imu]) - tr.omega_D
     assert_sigma(err_f, 100e-6 * G0 * math.sqrt(200.0))
     assert_sigma(err_w, 0.005 * DEG * math.sqrt(200.0))
     assert_uncorrelated(np.hstack([err_f, err_w]))
@@ -199,7 +199,7 @@ def test_ahrs_attitude_and_rate_noise():
     np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, rtol=0, atol=1e-15)
     assert (q[:, 0] >= 0).all()
     err = rotvec_error(q_true, q)
-    err_w = np.array([x.omega_D for x in att]) - tr.w_B
+    err_w = np.array([x.omega_D for x in att]) - tr.omega_D
     assert_sigma(err, 0.1 * DEG)
     assert np.abs(err.mean(axis=0)).max() < 5 * 0.1 * DEG / math.sqrt(20_000)
     assert_sigma(err_w, 0.005 * DEG * math.sqrt(100.0))
@@ -218,7 +218,7 @@ def test_dgps_white_noise_and_baseline_origin():
     p_TA = (3.0, -1.0, 0.5)
     tr = truth(p=(-20.0, 1.5, 8.0))
     dgps = collect(suite(alone(dgps=DgpsParams(p_TA_T_m=p_TA))), tr, DgpsSample, 20_000)
-    err = np.array([x.p_TD_T for x in dgps]) - (tr.p_D_T - p_TA)
+    err = np.array([x.p_TD_T for x in dgps]) - (tr.p_TD_T - p_TA)
     assert_sigma(err, 0.02)
     assert_uncorrelated(err)
     assert np.abs(err.mean(axis=0)).max() < 5 * 0.02 / math.sqrt(20_000)
@@ -228,7 +228,7 @@ def test_dgps_white_noise_and_baseline_origin():
 def test_dgps_gauss_markov_correlation():
     tau, rate, n = 1.0, 20.0, 20_000
     dgps = collect(suite(alone(dgps=DgpsParams(correlation_time_s=tau))), truth(), DgpsSample, n)
-    err = np.array([x.p_TD_T for x in dgps]) - truth().p_D_T
+    err = np.array([x.p_TD_T for x in dgps]) - truth().p_TD_T
     phi = math.exp(-1.0 / (rate * tau))
     for col in err.T:
         c = col - col.mean()
@@ -308,9 +308,9 @@ def test_ideal_sensors_equal_truth():
         got = [x for x in s.step(t, tr) if x.t_ns == t]  # (earlier instants were caught up on this truth)
         assert [type(x) for x in got] == [ImuSample, AttitudeSample, DgpsSample]  # all due, zero latency
         imu, att, dgps = got
-        assert imu.omega_D == tuple(tr.w_B) and att.omega_D == tuple(tr.w_B)
-        assert imu.f_D == tuple(specific_force(q, tr.a_D_T, G0))
-        assert dgps.p_TD_T == tuple(tr.p_D_T)
+        assert imu.omega_D == tuple(tr.omega_D) and att.omega_D == tuple(tr.omega_D)
+        assert imu.f_D == tuple(specific_force(q, tr.a_TD_T, G0))
+        assert dgps.p_TD_T == tuple(tr.p_TD_T)
         np.testing.assert_allclose(att.q_TD, q if q[0] >= 0 else -q, rtol=0, atol=4e-16)
 
 
@@ -383,11 +383,11 @@ def test_bad_suite_and_truth_inputs():
         SensorSuite(ImuParams(), 1)
     with pytest.raises(TypeError, match="SensorParams.imu must be a ImuParams"):
         SensorParams(imu=AhrsParams())
-    with pytest.raises(ValueError, match=r"SensorTruth\.a_D_T must have shape \(3,\), got \(2,\)"):
+    with pytest.raises(ValueError, match=r"SensorTruth\.a_TD_T must have shape \(3,\), got \(2,\)"):
         truth(a=(1.0, 2.0))
-    with pytest.raises(ValueError, match=r"SensorTruth\.p_D_T must be finite, got \[nan, 0\.0, 0\.0\]"):
+    with pytest.raises(ValueError, match=r"SensorTruth\.p_TD_T must be finite, got \[nan, 0\.0, 0\.0\]"):
         truth(p=(math.nan, 0.0, 0.0))
-    with pytest.raises(ValueError, match=r"SensorTruth\.q_TB must be a unit quaternion, got norm 2\.0"):
+    with pytest.raises(ValueError, match=r"SensorTruth\.q_TD must be a unit quaternion, got norm 2\.0"):
         truth(q=(2.0, 0.0, 0.0, 0.0))
     with pytest.raises(ValueError, match="SensorTruth.g_mps2"):
         truth(g=math.inf)

@@ -87,7 +87,7 @@ def human(r: dict) -> str:
     for d, name in (("up", "sensors  plant -> controller"), ("down", "commands controller -> plant")):
         ln = r["link"][d]
         lat = ln["latency_ms"] or {}
-        lines.append(f"  {name}: sent {ln['sent']}, received {ln['received']}, lost {ln['lost']}, latency p50 "
+        lines.append(f"  {name}: sent {_n(ln['sent'])}, received {_n(ln['received'])}, lost {_n(ln['lost'])}, latency p50 "
                      f"{_ms(lat.get('p50'))} p99 {_ms(lat.get('p99'))} max {_ms(lat.get('max'))} ({r['link']['latency_clock']})")
     if r["mode"] == "realtime":
         pl, cl = t["plant_loop"] or {}, t["controller_loop"] or {}
@@ -98,8 +98,12 @@ def human(r: dict) -> str:
         sc = t["scheduling"]
         lines.append("  scheduling: " + "; ".join(
             f"{side} {sc.get(side)} (transport threads {sc.get(side + '_transport')})" for side in ("plant", "controller")))
-    lines.append(f"  fail-safe events {r['failsafe_events']}, rejected commands {r['rejected_commands']}, "
+    lines.append(f"  fail-safe events {_n(r['failsafe_events'])}, rejected commands {_n(r['rejected_commands'])}, "
                  f"digest {r['trajectory_digest']}")
+    by_reason = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in (r.get("rejected") or {}).items() if v)
+    lines.append(f"  rejected frames from the plant {_n(r.get('rejected_sensor_frames'))}"
+                 + (f" ({by_reason})" if by_reason else "")
+                 + f"; telemetry records dropped {_n(r.get('telemetry_dropped'))}")
     if r.get("controller_lost_at_s") is not None:
         lines.append(f"  CONTROLLER LOST at t = {r['controller_lost_at_s']:.2f} s: the plant flew on in fail-safe")
     if r.get("recording"):
@@ -108,6 +112,11 @@ def human(r: dict) -> str:
     if r.get("failed"):
         lines.append(f"  FAILED: {r.get('error')}")
     return "\n".join(lines)
+
+
+def _n(v) -> str:
+    """A count, or "unknown" where the side that counts it left no report."""
+    return "unknown" if v is None else str(v)
 
 
 def _ms(v) -> str:

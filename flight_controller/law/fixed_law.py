@@ -110,8 +110,8 @@ class FixedCore:
                                      u=self._gains.u_trim.copy())
         wd = self._watchdog
         wd.reset()
-        self._watchdog_arrays = kernel.WatchdogArrays(wd.newest_valid_ns, wd.last_used_ns, wd.timeouts,
-                                                      wd.failsafe_index, wd.failsafe_timeout_ns)
+        self._watchdog_arrays = kernel.WatchdogArrays(wd.newest_valid_ns, wd.last_used_ns, wd.holdoff_until_ns,
+                                                      wd.timeouts, wd.failsafe_index, wd.failsafe_timeout_ns)
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -190,7 +190,8 @@ class FixedCore:
         now = self._watchdog.now_ns if self._watchdog.now_ns is not None else 0
         s = self.samples
         scratch = kernel.Samples(np.ones_like(s.present), np.ones_like(s.ok), s.stamps.copy(), s.y.copy())
-        kernel.step(now, scratch, wd._replace(newest_valid=wd.newest_valid.copy(), last_used=wd.last_used.copy()),
+        kernel.step(now, scratch, wd._replace(newest_valid=wd.newest_valid.copy(), last_used=wd.last_used.copy(),
+                                              holdoff=wd.holdoff.copy()),
                     kernel.LawState(*(a.copy() for a in self.state)), self._gains)
 
     def _names_in(self, mask: int) -> tuple[str, ...]:

@@ -63,10 +63,11 @@ class KernelGains(NamedTuple):
 
 class WatchdogArrays(NamedTuple):
     """The watchdog's state and limits as the kernels of :mod:`flight_controller.watchdog` take them
-    (ns; the two state arrays are updated in place)."""
+    (ns; the three state arrays are updated in place)."""
 
     newest_valid: np.ndarray
     last_used: np.ndarray
+    holdoff: np.ndarray
     timeouts: np.ndarray
     failsafe_index: int
     failsafe_timeout: int
@@ -258,8 +259,8 @@ def step(now, samples, watchdog, state, gains):
                 d = _clamp(y[i] - y_trim[i], y_lo, y_hi)
                 valid = -y_dev_max[i] <= d <= y_dev_max[i]
                 dev[i] = d
-        code = wdk.offer_kernel(watchdog.newest_valid, watchdog.last_used, watchdog.timeouts, g, stamps[g],
-                                now, valid)
+        code = wdk.offer_kernel(watchdog.newest_valid, watchdog.last_used, watchdog.holdoff, watchdog.timeouts, g,
+                                stamps[g], now, valid)
         if code == wdk.CODE_FUSE:
             fuse[g] = True
             used |= np.int64(1) << g

@@ -86,13 +86,13 @@ class ImuChannel(Channel):
 
     def measure(self, t_ns: int, truth) -> ImuSample:
         extra = self.no_extra if self.fault is None else self.fault.offset(t_ns)
-        k.imu_measure(truth.q_TB, truth.w_B, truth.a_D_T, truth.g_mps2, self.noise.z, self.noise.next_row(),
+        k.imu_measure(truth.q_TD, truth.omega_D, truth.a_TD_T, truth.g_mps2, self.noise.z, self.noise.next_row(),
                       self.cfg, self.bias, extra, self.out)
         v = tuple(self.out.tolist())
         return from_normal(ImuSample, t_ns=t_ns, f_D=v[:3], omega_D=v[3:])
 
     def warm(self, truth) -> None:
-        k.imu_measure(truth.q_TB, truth.w_B, truth.a_D_T, truth.g_mps2, self.noise.z.copy(), 0, self.cfg,
+        k.imu_measure(truth.q_TD, truth.omega_D, truth.a_TD_T, truth.g_mps2, self.noise.z.copy(), 0, self.cfg,
                       self.bias.copy(), self.no_extra, np.empty(6))
 
 
@@ -109,12 +109,12 @@ class AhrsChannel(Channel):
         self.out = np.empty(7)
 
     def measure(self, t_ns: int, truth) -> AttitudeSample:
-        k.ahrs_measure(truth.q_TB, truth.w_B, self.noise.z, self.noise.next_row(), self.cfg, self.out)
+        k.ahrs_measure(truth.q_TD, truth.omega_D, self.noise.z, self.noise.next_row(), self.cfg, self.out)
         v = tuple(self.out.tolist())
         return from_normal(AttitudeSample, t_ns=t_ns, q_TD=v[:4], omega_D=v[4:])
 
     def warm(self, truth) -> None:
-        k.ahrs_measure(truth.q_TB, truth.w_B, self.noise.z.copy(), 0, self.cfg, np.empty(7))
+        k.ahrs_measure(truth.q_TD, truth.omega_D, self.noise.z.copy(), 0, self.cfg, np.empty(7))
 
 
 class DgpsChannel(Channel):
@@ -140,7 +140,7 @@ class DgpsChannel(Channel):
     def measure(self, t_ns: int, truth) -> DgpsSample | None:
         """The sample at ``t_ns``; None in an injected dropout (measured all the same, so the error
         process and the noise stream go on as without it)."""
-        k.dgps_measure(truth.p_D_T, self.p_TA_T, self.noise.z, self.noise.next_row(), self.cfg, self.err, self.out)
+        k.dgps_measure(truth.p_TD_T, self.p_TA_T, self.noise.z, self.noise.next_row(), self.cfg, self.err, self.out)
         f = self.fault
         if f is not None:
             if f.dgps_dropout is not None and f.dgps_dropout.active(t_ns):
@@ -151,4 +151,4 @@ class DgpsChannel(Channel):
                            nsats=self.nsats)
 
     def warm(self, truth) -> None:
-        k.dgps_measure(truth.p_D_T, self.p_TA_T, self.noise.z.copy(), 0, self.cfg, self.err.copy(), np.empty(3))
+        k.dgps_measure(truth.p_TD_T, self.p_TA_T, self.noise.z.copy(), 0, self.cfg, self.err.copy(), np.empty(3))

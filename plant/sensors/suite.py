@@ -38,14 +38,14 @@ class SensorTruth:
 
     Attributes
     ----------
-    p_D_T : ndarray (3,)
+    p_TD_T : ndarray (3,)
         Drogue CG relative to the tanker CG, tanker axes, m.
-    a_D_T : ndarray (3,)
+    a_TD_T : ndarray (3,)
         Inertial acceleration of the drogue CG, tanker axes, m/s^2 (the tanker flies straight and
         level at constant speed, so its axes are inertial).
-    q_TB : ndarray (4,)
+    q_TD : ndarray (4,)
         Attitude, drogue body to tanker axes, (w, x, y, z), unit norm.
-    w_B : ndarray (3,)
+    omega_D : ndarray (3,)
         Body rates relative to inertial space, body axes, rad/s.
     g_mps2 : float
         Gravity along +Z (down), m/s^2.
@@ -54,26 +54,26 @@ class SensorTruth:
     :meth:`borrowed`).
     """
 
-    p_D_T: np.ndarray
-    a_D_T: np.ndarray
-    q_TB: np.ndarray
-    w_B: np.ndarray
+    p_TD_T: np.ndarray
+    a_TD_T: np.ndarray
+    q_TD: np.ndarray
+    omega_D: np.ndarray
     g_mps2: float = G0_MPS2
 
     def __post_init__(self):
         d = self.__dict__  # frozen: write the fields where object.__setattr__ would (built twice a tick)
         for name, n in _TRUTH_VECTORS:
             d[name] = _vector(name, d[name], n)
-        norm = math.sqrt(sum([c * c for c in d["q_TB"].tolist()]))
+        norm = math.sqrt(sum([c * c for c in d["q_TD"].tolist()]))
         if abs(norm - 1.0) > _QUAT_NORM_TOL:
-            raise ValueError(f"SensorTruth.q_TB must be a unit quaternion, got norm {norm!r}")
+            raise ValueError(f"SensorTruth.q_TD must be a unit quaternion, got norm {norm!r}")
         g = d["g_mps2"]
         if isinstance(g, bool) or not isinstance(g, (int, float, np.floating)) or not math.isfinite(g):
             raise ValueError(f"SensorTruth.g_mps2 must be a finite number, got {g!r}")
         d["g_mps2"] = float(g)
 
     @classmethod
-    def borrowed(cls, p_D_T: np.ndarray, a_D_T: np.ndarray, q_TB: np.ndarray, w_B: np.ndarray,
+    def borrowed(cls, p_TD_T: np.ndarray, a_TD_T: np.ndarray, q_TD: np.ndarray, omega_D: np.ndarray,
                  g_mps2: float) -> SensorTruth:
         """A truth over the caller's own arrays, for a caller that hands it to
         :meth:`SensorSuite.step` at once and keeps nothing of it (the plant side, every step).
@@ -86,8 +86,8 @@ class SensorTruth:
 
         Parameters
         ----------
-        p_D_T, a_D_T, w_B : ndarray of float64, shape (3,)
-        q_TB : ndarray of float64, shape (4,)
+        p_TD_T, a_TD_T, omega_D : ndarray of float64, shape (3,)
+        q_TD : ndarray of float64, shape (4,)
             As the attributes: views into the plant's state (:meth:`plant.plant.Plant.drogue_motion`).
         g_mps2 : float
 
@@ -95,27 +95,27 @@ class SensorTruth:
         the result is always a valid truth or the constructor's error.
         """
         try:  # the kernel takes only C-contiguous float64 arrays (TypeError otherwise)
-            ok = type(g_mps2) is float and kernels.truth_ok(p_D_T, a_D_T, q_TB, w_B, g_mps2, _QUAT_NORM_TOL)
+            ok = type(g_mps2) is float and kernels.truth_ok(p_TD_T, a_TD_T, q_TD, omega_D, g_mps2, _QUAT_NORM_TOL)
         except (TypeError, AttributeError):  # AttributeError: a plain function under NUMBA_DISABLE_JIT
             ok = False
         if ok:
             truth = object.__new__(cls)  # frozen: fill the instance dict as __post_init__ does
-            truth.__dict__.update(p_D_T=p_D_T, a_D_T=a_D_T, q_TB=q_TB, w_B=w_B, g_mps2=g_mps2)
+            truth.__dict__.update(p_TD_T=p_TD_T, a_TD_T=a_TD_T, q_TD=q_TD, omega_D=omega_D, g_mps2=g_mps2)
             return truth
-        return cls(p_D_T, a_D_T, q_TB, w_B, g_mps2)  # anything else: copied, checked, or a clear error
+        return cls(p_TD_T, a_TD_T, q_TD, omega_D, g_mps2)  # anything else: copied, checked, or a clear error
 
 
-_TRUTH_VECTORS = (("p_D_T", 3), ("a_D_T", 3), ("q_TB", 4), ("w_B", 3))
+_TRUTH_VECTORS = (("p_TD_T", 3), ("a_TD_T", 3), ("q_TD", 4), ("omega_D", 3))
 
 
-def specific_force(q_TB, a_T, g_mps2: float = G0_MPS2) -> np.ndarray:
+def specific_force(q_TD, a_T, g_mps2: float = G0_MPS2) -> np.ndarray:
     """True specific force in body axes, f_B = C_BT (a_T - (0, 0, g)), m/s^2, shape (3,).
 
     A drogue at rest and level reads (0, 0, -g): the accelerometer feels the lift that holds it up,
     pointing up, i.e. along -Z.
     """
     f_B = np.empty(3)
-    kernels.specific_force(np.asarray(q_TB, dtype=float), np.asarray(a_T, dtype=float), float(g_mps2), f_B)
+    kernels.specific_force(np.asarray(q_TD, dtype=float), np.asarray(a_T, dtype=float), float(g_mps2), f_B)
     return f_B
 
 
