@@ -99,7 +99,8 @@ def throughput(duration_s: float, key: SigningKey) -> dict:
 def paced_loop(endpoint: str, prefix: str, duration_s: float, wait_subscriber: bool) -> dict:
     from link.transport import Publisher, session, wait_for_peer
 
-    key = SigningKey.from_env(DEFAULT_KEY_ENV)
+    # the run's up key, which the recorder derives from the secret (no meeting: no session keys)
+    key = SigningKey.from_env(DEFAULT_KEY_ENV).for_run(prefix).for_direction("up")
     tr = make_traffic(duration_s, key=key, poweroff=True)
     due: dict[int, list] = {}
     for k, p, t in tr.payloads:

@@ -3,9 +3,10 @@
 Wiring of a run, in one place:
 
 * a fresh run id, key prefix ``<link.key_root>/<run id>`` and output folder ``runs/<run id>/``;
-* a command-signing key handed to the children in the environment (never on a command line): a
-  fresh one per run, or the key of ``link.signing_key_file``, loaded and checked here before any
-  child starts (so the recorder, which reads the variable, checks the commands with the same key);
+* a signing secret handed to the plant and the controller in the environment (never on a command
+  line): a fresh one per run, or the key of ``link.signing_key_file``, loaded and checked here
+  before any child starts. The recorder gets only the run's up key (``RECORDER_KEY_ENV``,
+  :meth:`Launcher.child_env`): it verifies the plant's frames and cannot forge a command;
 * the plant listens on ``--zenoh-listen`` (default: a free loopback port), the controller and the
   recorder connect to it;
 * the plant waits for the controller and the recorder before its first step; the children are
@@ -36,7 +37,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from link.keys import Keys, new_run_id
-from link.signing import generate_key
+from link.signing import DEFAULT_KEY_ENV, LinkKeys, generate_key
 from link.transport import free_tcp_endpoint
 
 from .config import Config
@@ -143,6 +144,10 @@ class _ControllerPause:
         self._signal(signal.SIGCONT)
 
 
+#: Environment variable that hands the recorder the run's up key (hex), and nothing else
+RECORDER_KEY_ENV = "DROGUE_HIL_UP_KEY"
+
+
 def _cli() -> list[str]:
     # -P: not the current directory's copy of the package, the one this launcher runs
     return [sys.executable, "-P", "-m", "drogue_hil.cli"]
@@ -202,15 +207,29 @@ class Launcher:
             # where allowed, above any niced process
             rec = _cli() + ["record", "--sched", "other", "--prefix", self.keys.prefix, "--connect", self.endpoint,
                             "--out", str(self.out), "--rrd", str(rrd), "--tlog", str(self.out / "run.tlog"),
-                            "--key-env", self.cfg.link.signing_key_env, "--stats", str(self.out / "recorder.json")]
+                            "--up-key-env", RECORDER_KEY_ENV, "--stats", str(self.out / "recorder.json")]
             self.children["recorder"] = Child("recorder", rec, self.out / "recorder.json", self.out / "recorder.log")
+
+    def child_env(self, name: str, base: dict[str, str]) -> dict[str, str]:
+        """The environment of child ``name``: ``base`` and its key. Plant and controller get the
+        secret (in ``link.signing_key_env``); the recorder gets the run's up key alone (in
+        :data:`RECORDER_KEY_ENV`), and no secret, not even one the user exported."""
+        env = dict(base)
+        secret_vars = {self.cfg.link.signing_key_env, DEFAULT_KEY_ENV}
+        if name != "recorder":
+            env[self.cfg.link.signing_key_env] = self.signing_key.hex()
+            return env
+        for var in secret_vars:
+            env.pop(var, None)
+        env[RECORDER_KEY_ENV] = LinkKeys.of_run(self.signing_key.for_run(self.keys.prefix)).up.hex()
+        return env
 
     def _start(self, env: dict) -> None:
         for c in self.children.values():
             c.log.parent.mkdir(parents=True, exist_ok=True)
             with open(c.log, "wb") as log:
-                c.proc = subprocess.Popen(c.argv, stdout=subprocess.DEVNULL, stderr=log, env=env,
-                                          preexec_fn=_die_with_parent)
+                c.proc = subprocess.Popen(c.argv, stdout=subprocess.DEVNULL, stderr=log,
+                                          env=self.child_env(c.name, env), preexec_fn=_die_with_parent)
             c.started = time.monotonic()
         # who is running, for operators and for tests that kill one of them
         (self.out / "processes.json").write_text(json.dumps(
@@ -233,8 +252,7 @@ class Launcher:
     def run(self) -> dict:
         cfg = self.cfg
         self._plan()
-        env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1")
-        env[cfg.link.signing_key_env] = self.signing_key.hex()
+        env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1")  # keys: child_env
         t0 = time.monotonic()
         duration = self.opt.duration_s or cfg.scenario.duration_s
         # from the moment the plant runs: the run itself, generously (a lockstep step may be slow on

@@ -2,9 +2,12 @@
 
 Embedded-style: a fixed loop that reads the newest sensor frames, runs the law and sends one
 signed fin command per tick. It knows the plant only through these messages and its gains file.
-Every frame from the plant (sensor frames, step markers, heartbeats) must be signed with the run's
-key; unsigned, wrong-key, replayed and malformed frames are dropped and counted by reason
-(``rejected`` in the report). Its own heartbeats are signed too.
+Every frame from the plant (sensor frames, step markers, heartbeats) must be signed with the up
+key of the session; unsigned, wrong-key, replayed and malformed frames are dropped and counted by
+reason (``rejected`` in the report). Its own commands and heartbeats are signed with the down key
+of the session. The session keys come from the meeting (:mod:`link.handshake`): the controller
+sends meeting heartbeats with its nonce, signed with the run's down key, until the plant has
+confirmed that nonce in a heartbeat signed with the run's up key.
 
 Nothing stamped in the future is adopted: the sensor and step-marker decoders hold the controller's
 clock (:meth:`ControllerProcess._clock_ns`) and reject a frame stamped more than
@@ -44,7 +47,8 @@ from link.impairments import NONE, LinkProfile
 from link.keys import Keys
 from link.messages import DecodeStats, Decoder, Encoder, Stream
 from link.samples import CONTROLLER, PLANT, AttitudeSample, Heartbeat, ImuSample, State
-from link.signing import SigningKey
+from link.handshake import MeetingFrames, hello, is_confirmation, is_hello, nonce_of
+from link.signing import LinkKeys, SigningKey, new_nonce
 from link.transport import ImpairedPublisher, Publisher, Subscriber, by_msg_id, frame_msg_id, split_frames
 
 from .runner import ControllerSide
@@ -78,11 +82,17 @@ _EARLY_INGEST_NS = 500_000
 
 
 class ControllerProcess:
-    def __init__(self, side: ControllerSide, session, keys: Keys, signing_key: SigningKey,
+    def __init__(self, side: ControllerSide, session, keys: Keys, signing_key: LinkKeys | SigningKey,
                  options: ControllerLinkOptions):
+        """``signing_key``: the run's direction keys (:class:`link.signing.LinkKeys`; a single key
+        stands for both directions). The process signs with ``down`` and verifies with ``up`` until
+        the meeting, with the session keys after it (:meth:`meet`)."""
         self.side = side
         self.opt = options
-        self.enc = Encoder(CONTROLLER, key=signing_key)
+        self.link_keys = LinkKeys.coerce(signing_key)
+        self.nonce = new_nonce()  # this session's: it enters the session keys (link.handshake)
+        self.plant_nonce: int | None = None
+        self.enc = Encoder(CONTROLLER, key=self.link_keys.down)
         realtime = options.mode == "realtime"
         block = not realtime  # telemetry as in plant.process; commands are never dropped by Zenoh
         self.pub_cmd = ImpairedPublisher(Publisher(session, keys.fins, block=True),
@@ -99,17 +109,14 @@ class ControllerProcess:
         self.sub_hb = Subscriber(session, keys.heartbeat("plant"), fifo=1000)
         self.sub_info = Subscriber(session, keys.telemetry("run_info"), ring=1)
         self.keys = keys
-        # everything from the plant must be signed with the run's key (link.messages: signing), and
-        # stamped no later than the controller's clock allows
-        self.decoders = {keys.of(s.value): Decoder(s, key=signing_key, now_ns=self._clock_ns)
-                         for s in _SENSOR_STREAMS}
-        self.dec_step = Decoder(Stream.STEP, key=signing_key, now_ns=self._clock_ns)
+        self._use_keys(self.link_keys)
+        # the plant's meeting heartbeats (its nonce, the confirmation of ours); after the meeting,
+        # any still on the way are set aside (meeting_late), not taken for forgeries
+        self.dec_meet = Decoder(Stream.HEARTBEAT, key=self.link_keys.up, senders=[PLANT.address], drop_stale=False)
+        self._meeting_frame = None
         # the key each frame of a lockstep payload would have travelled on alone
         self._key_of_msg = by_msg_id({s: keys.of(s.value) for s in _SENSOR_STREAMS})
         self._step_msg = next(iter(by_msg_id({Stream.STEP: None})))
-        # liveness, not data: a repeated stamp (the POWEROFF beat right after the last periodic one)
-        # must still count
-        self.dec_hb = Decoder(Stream.HEARTBEAT, key=signing_key, senders=[PLANT.address], drop_stale=False)
         self.frames_received = 0
         self.unexpected_key = 0  # frames on a key of no sensor stream: rejected, not received
         self.sensor_latency_ns: list[int] = []
@@ -136,6 +143,18 @@ class ControllerProcess:
                 signal.signal(sig, self._on_signal)
             except ValueError:
                 pass
+
+    def _use_keys(self, k: LinkKeys) -> None:
+        """Sign with ``k.down``; verify everything from the plant with ``k.up``."""
+        self.enc = Encoder(CONTROLLER, key=k.down)
+        # everything from the plant must be signed (link.messages: signing), and stamped no later
+        # than the controller's clock allows
+        self.decoders = {self.keys.of(s.value): Decoder(s, key=k.up, now_ns=self._clock_ns)
+                         for s in _SENSOR_STREAMS}
+        self.dec_step = Decoder(Stream.STEP, key=k.up, now_ns=self._clock_ns)
+        # liveness, not data: a repeated stamp (the POWEROFF beat right after the last periodic one)
+        # must still count
+        self.dec_hb = Decoder(Stream.HEARTBEAT, key=k.up, senders=[PLANT.address], drop_stale=False)
 
     def _on_signal(self, signum, _frame):
         self.stop_reason = signal.Signals(signum).name
@@ -191,8 +210,11 @@ class ControllerProcess:
             return None
         return int(epoch) if isinstance(epoch, int) else None
 
-    def _plant_heartbeats(self) -> None:
-        for r in self.sub_hb.drain():
+    def _plant_heartbeats(self, received=None) -> None:
+        """The plant's heartbeats received since the last look (or ``received``)."""
+        for r in self.sub_hb.drain() if received is None else received:
+            if self._meeting_frame is not None and self._meeting_frame(r.payload):
+                continue
             hb = self.dec_hb.decode(r.payload)
             if hb is not None:
                 self._last_plant_ns = r.receive_ns
@@ -249,17 +271,38 @@ class ControllerProcess:
 
     # meeting -----------------------------------------------------------------------------------
     def meet(self) -> None:
+        """Meeting heartbeats (BOOT, with the controller's nonce) until the plant has sent its
+        nonce and confirmed ours; then the switch to the session keys (:mod:`link.handshake`)."""
         deadline = time.monotonic() + self.opt.meet_timeout_s
         while True:
-            self.heartbeat(0, State.BOOT)
-            self._plant_heartbeats()
-            if getattr(self, "_last_plant_ns", None) is not None and self.pub_cmd.publisher.matching:
+            if self._meeting_frame is None:  # not confirmed yet
+                self.pub_hb.put(self.enc.encode(hello(CONTROLLER, self.nonce)))
+                self._meeting(self.sub_hb.drain())
+            else:
+                self._plant_heartbeats()
+            if self._meeting_frame is not None and self.pub_cmd.publisher.matching:
                 return
             if self._stop.is_set():
                 raise RuntimeError(f"controller: stopped by {self.stop_reason} while waiting for the plant")
             if time.monotonic() > deadline:
                 raise TimeoutError(f"controller: no plant after {self.opt.meet_timeout_s:g} s")
             time.sleep(0.05)
+
+    def _meeting(self, received) -> None:
+        """The plant's meeting heartbeats: its nonce, then the confirmation of ours, which starts
+        the session; what came after the confirmation is of the session already."""
+        for i, r in enumerate(received):
+            hb = self.dec_meet.decode(r.payload)
+            if hb is None:
+                continue
+            if is_hello(hb):
+                self.plant_nonce = nonce_of(hb)  # the newest: a replayed old one is older
+            elif is_confirmation(hb) and nonce_of(hb) == self.nonce and self.plant_nonce is not None:
+                self._use_keys(self.link_keys.session(self.plant_nonce, self.nonce))
+                self._meeting_frame = MeetingFrames(self.link_keys.up, PLANT)
+                self._last_plant_ns = r.receive_ns
+                self._plant_heartbeats(received[i + 1:])
+                return
 
     # loops -------------------------------------------------------------------------------------
     def run(self) -> dict:
@@ -391,7 +434,8 @@ class ControllerProcess:
         """Frames from the plant dropped: the security reasons of :class:`link.messages.DecodeStats`
         one by one, ``implausible_timestamp`` (stamped too far ahead of the controller's clock),
         ``malformed`` and ``unexpected_key`` (on a key of no sensor stream). Each frame counts once."""
-        stats = [d.stats for d in self.decoders.values()] + [self.dec_step.stats, self.dec_hb.stats]
+        stats = [d.stats for d in self.decoders.values()] + [self.dec_step.stats, self.dec_hb.stats,
+                                                            self.dec_meet.stats]
         out = {r: sum(getattr(s, r) for s in stats) for r in DecodeStats.SECURITY}
         out["implausible_timestamp"] = self._implausible()
         out["malformed"] = sum(s.malformed for s in stats)
@@ -420,7 +464,10 @@ class ControllerProcess:
             # by the decoder of each stream (the latch's implausible samples are not per stream)
             "rejected_by_stream": {**{k: s.rejected for k, s in dec.items()},
                                    "step": self.dec_step.stats.rejected, "heartbeat": self.dec_hb.stats.rejected,
+                                   "meeting_heartbeat": self.dec_meet.stats.rejected,
                                    "unexpected_key": self.unexpected_key},
+            # the plant's meeting heartbeats that came after the switch to the session keys
+            "meeting_heartbeats_late": self._meeting_frame.seen if self._meeting_frame is not None else 0,
             "sensor_latency_ms": percentiles_ms(self.sensor_latency_ns),
             "sensor_to_command_ms": percentiles_ms(self.sensor_to_command_ns),
             # median: the first ticks of a fresh process include loading the compiled law

@@ -653,6 +653,9 @@ class Decoder:
         checks nothing.
     max_ahead_ns : int
         The bound, ns (>= 0; default :data:`MAX_AHEAD_NS`).
+    unverified : bool
+        Without ``key``, decode signed streams (fin commands) too, their signatures unchecked: for
+        a recorder that does not hold the sender's key and says so (``telemetry.recorder``).
 
     Notes
     -----
@@ -668,12 +671,13 @@ class Decoder:
     def __init__(self, streams: Stream | Iterable[Stream], *, key: SigningKey | None = None,
                  period_ns: int | None = None, senders: Iterable[tuple[int, int]] | None = None,
                  drop_stale: bool = True, signing_timestamp: int | None = None,
-                 now_ns: Callable[[], int | None] | None = None, max_ahead_ns: int = MAX_AHEAD_NS):
+                 now_ns: Callable[[], int | None] | None = None, max_ahead_ns: int = MAX_AHEAD_NS,
+                 unverified: bool = False):
         streams = (streams,) if isinstance(streams, Stream) else tuple(streams)
         if not streams:
             raise ValueError("a Decoder needs at least one stream")
         self._codecs = {_CODECS[s].msg_id: _CODECS[s] for s in streams}
-        if key is None and any(c.signed for c in self._codecs.values()):
+        if key is None and not unverified and any(c.signed for c in self._codecs.values()):
             raise ValueError("decoding signed commands requires the SigningKey: without one pymavlink "
                              "would accept signed frames unchecked")
         self._senders = None if senders is None else frozenset(tuple(a) for a in senders)

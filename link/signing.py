@@ -16,12 +16,20 @@ Key sources
 * a fresh random key per run: :func:`generate_key` (the launcher hands it to its children through
   the environment variable).
 
-Whatever the source, that key is the run's *secret*: each process signs and verifies with the
-keys derived from it for the run (:meth:`SigningKey.for_run`, HKDF-SHA256 with the run's key
-prefix), so frames captured in one run are refused in every other; and each direction of the
-link has its own key (:meth:`SigningKey.for_direction`): the plant signs with the up key, the
-controller with the down key, and the recorder, given the up key alone, verifies the plant's
-frames without being able to forge a command.
+Whatever the source, that key is the run's *secret*. Every key used on the wire is derived from
+it with HKDF-SHA256 (:func:`hkdf_sha256`, salt :data:`RUN_KEY_SALT`), in three steps:
+
+1. the run key, info the run's key prefix (:meth:`SigningKey.for_run`): frames captured under one
+   prefix are refused under every other;
+2. one key per direction of the link, info ``b"up"`` / ``b"down"`` (:meth:`SigningKey.for_direction`,
+   :class:`LinkKeys`): the plant signs with the up key, the controller with the down key, and the
+   recorder, given the up key alone, verifies the plant's frames without being able to forge a
+   command;
+3. one key per direction and session, info ``b"session"`` and the nonces the plant and the
+   controller drew at start and exchanged when they met (:meth:`SigningKey.for_session`; the
+   handshake is :mod:`link.handshake`): frames captured in one session are refused in every
+   other, even on the same prefix with the same secret. Only the meeting heartbeats are signed
+   with the direction keys of step 2.
 
 pymavlink behaviour worth knowing (measured, see docs/physics.md): a receiver *without* a key accepts
 signed frames without checking them, so the command receiver must always be given the key.
@@ -68,6 +76,15 @@ def hkdf_sha256(ikm: bytes, salt: bytes, info: bytes, length: int) -> bytes:
         block = hmac.new(prk, block + info + bytes([i]), hashlib.sha256).digest()
         out += block
     return out[:length]
+
+
+#: Bits of a session nonce: the HEARTBEAT field that carries it (``custom_mode``) is a uint32.
+NONCE_BITS = 32
+
+
+def new_nonce() -> int:
+    """A fresh session nonce from the OS's cryptographic random source (0 .. 2**32 - 1)."""
+    return secrets.randbits(NONCE_BITS)
 
 
 class SigningKeyError(ValueError):
@@ -190,6 +207,20 @@ class SigningKey:
             raise SigningKeyError(f"a link direction is one of {DIRECTIONS}, got {direction!r}")
         return SigningKey(hkdf_sha256(self.secret, RUN_KEY_SALT, direction.encode(), KEY_LEN))
 
+    def for_session(self, plant_nonce: int, controller_nonce: int) -> SigningKey:
+        """The key of one direction for one session (one meeting of a plant and a controller):
+        HKDF-SHA256 of this direction key (:meth:`for_direction`), info ``b"session"`` and the two
+        nonces as big-endian uint32, the plant's first (:mod:`link.handshake`).
+
+        Each side draws its own nonce at start, so a frame signed in another session never
+        verifies in this one, on the same prefix with the same secret.
+        """
+        for name, n in (("plant", plant_nonce), ("controller", controller_nonce)):
+            if type(n) is not int or not 0 <= n < 1 << NONCE_BITS:
+                raise SigningKeyError(f"a session nonce is an int in 0..2**{NONCE_BITS}-1, got {name} {n!r}")
+        info = b"session" + plant_nonce.to_bytes(4, "big") + controller_nonce.to_bytes(4, "big")
+        return SigningKey(hkdf_sha256(self.secret, RUN_KEY_SALT, info, KEY_LEN))
+
     def write(self, path: str | os.PathLike) -> Path:
         """Write the key as hex to a new file readable by the owner only (mode 0600)."""
         path = Path(path)
@@ -198,6 +229,43 @@ class SigningKey:
         with os.fdopen(fd, "w") as f:
             f.write(self.hex() + "\n")
         return path
+
+
+@dataclass(frozen=True, repr=False)
+class LinkKeys:
+    """The keys of both directions of a link: ``up`` signs what the plant sends, ``down`` what the
+    controller sends. The plant signs with ``up`` and verifies with ``down``; the controller the
+    reverse; a recorder holds ``up`` alone."""
+
+    up: SigningKey
+    down: SigningKey
+
+    def __repr__(self) -> str:
+        return "LinkKeys(<hidden>)"
+
+    @classmethod
+    def of_run(cls, run_key: SigningKey) -> LinkKeys:
+        """The two direction keys of a run (:meth:`SigningKey.for_direction` of its run key)."""
+        return cls(run_key.for_direction("up"), run_key.for_direction("down"))
+
+    @classmethod
+    def single(cls, key: SigningKey) -> LinkKeys:
+        """One key for both directions (a link whose ends hold the same key, e.g. a test's)."""
+        return cls(key, key)
+
+    @classmethod
+    def coerce(cls, keys: LinkKeys | SigningKey) -> LinkKeys:
+        """``keys`` itself, or a single :class:`SigningKey` as :meth:`single`."""
+        if isinstance(keys, LinkKeys):
+            return keys
+        if isinstance(keys, SigningKey):
+            return cls.single(keys)
+        raise TypeError(f"expected LinkKeys or SigningKey, got {type(keys).__name__}")
+
+    def session(self, plant_nonce: int, controller_nonce: int) -> LinkKeys:
+        """Both keys for the session of these nonces (:meth:`SigningKey.for_session`)."""
+        return LinkKeys(self.up.for_session(plant_nonce, controller_nonce),
+                        self.down.for_session(plant_nonce, controller_nonce))
 
 
 def _file_kind(mode: int) -> str:

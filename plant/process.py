@@ -14,9 +14,11 @@ Fail-safe: the plant side's watchdog drives the fins to trim (or holds them) whe
 has arrived for ``plant_command_timeout_s``. When the controller stops answering (lockstep: no
 command within ``peer_timeout_s``; realtime: no heartbeat), the plant flies on in fail-safe to the
 end of the scenario and reports it. Every frame the plant sends (sensor frames, step markers,
-heartbeats, truth) is signed with the run's key, each stream on its own MAVLink link id
-(:data:`link.messages.LINK_IDS`). Commands and the controller's heartbeats must be signed with it;
-unsigned, wrong-key, replayed and malformed frames are counted and dropped. A command stamped more
+lockstep payloads, heartbeats, truth) is signed with the up key of the session, each stream on its
+own MAVLink link id (:data:`link.messages.LINK_IDS`); commands and the controller's heartbeats
+must be signed with the down key of the session. The session keys come from the meeting
+(:mod:`link.handshake`: the meeting heartbeats are signed with the run's direction keys and carry
+each side's nonce). Unsigned, wrong-key, replayed and malformed frames are counted and dropped. A command stamped more
 than :data:`link.messages.MAX_AHEAD_NS` after the plant's clock (:meth:`PlantProcess._clock_ns`)
 is dropped too (``implausible_timestamp``), before its stamp is adopted: one such command would
 otherwise make every genuine command after it stale.
@@ -38,7 +40,8 @@ from link.impairments import NONE, LinkProfile
 from link.keys import Keys
 from link.messages import DecodeStats, Decoder, Encoder, Stream, stream_of
 from link.samples import CONTROLLER, PLANT, FinCommand, Heartbeat, State, StepMarker
-from link.signing import SigningKey
+from link.handshake import MeetingFrames, confirmation, hello, is_hello, nonce_of
+from link.signing import LinkKeys, SigningKey, new_nonce
 from link.transport import ImpairedPublisher, Publisher, Subscriber, join_frames
 
 _SENSOR_STREAMS = (Stream.IMU, Stream.ATTITUDE, Stream.DGPS)
@@ -108,13 +111,20 @@ class _Stop:
 class PlantProcess:
     """The plant side wired to Zenoh: publishers, the command subscriber, the two loops."""
 
-    def __init__(self, side, session, keys: Keys, signing_key: SigningKey, options: PlantLinkOptions, gcs=None):
+    def __init__(self, side, session, keys: Keys, signing_key: LinkKeys | SigningKey, options: PlantLinkOptions,
+                 gcs=None):
+        """``signing_key``: the run's direction keys (:class:`link.signing.LinkKeys`; a single key
+        stands for both directions). The process signs with ``up`` and verifies with ``down`` until
+        the meeting, with the session keys after it (:meth:`meet`)."""
         self.side = side
         self.gcs = gcs  # link.gcs.GcsStream or None: a ground station's copy of the truth (output only)
         self.keys = keys
         self.opt = options
+        self.link_keys = LinkKeys.coerce(signing_key)
+        self.nonce = new_nonce()  # this session's: it enters the session keys (link.handshake)
+        self.controller_nonce: int | None = None
         # every frame the plant sends is signed, each stream on its own link id (link.messages.LINK_IDS)
-        self.enc = Encoder(PLANT, key=signing_key)
+        self.enc = Encoder(PLANT, key=self.link_keys.up)
         realtime = options.mode == "realtime"
         # Control traffic (sensor frames, commands) is never dropped by Zenoh: lockstep counts every
         # frame of a step, and realtime losses must be the injected ones only. A full queue means
@@ -146,10 +156,16 @@ class PlantProcess:
                         else Subscriber(session, keys.fins, channel=10_000))
         self.sub_hb = Subscriber(session, keys.heartbeat("controller"), ring=4)
         self.epoch_ns: int | None = None  # monotonic time of bench time 0 (set when the processes meet)
-        self.dec_cmd = Decoder(Stream.FINS, key=signing_key, now_ns=self._clock_ns)
+        self.dec_cmd = Decoder(Stream.FINS, key=self.link_keys.down, now_ns=self._clock_ns)
         # liveness, not data: a repeated stamp (the POWEROFF beat right after the last periodic one)
         # must still count
-        self.dec_hb = Decoder(Stream.HEARTBEAT, key=signing_key, senders=[CONTROLLER.address], drop_stale=False)
+        self.dec_hb = Decoder(Stream.HEARTBEAT, key=self.link_keys.down, senders=[CONTROLLER.address],
+                              drop_stale=False)
+        # the controller's meeting heartbeats (they carry its nonce); after the meeting, those still on
+        # the way are set aside (meeting_late), not taken for forgeries
+        self.dec_meet = Decoder(Stream.HEARTBEAT, key=self.link_keys.down, senders=[CONTROLLER.address],
+                                drop_stale=False)
+        self._meeting_frame = None
         self.frames_sent = 0
         self.records_sent = 0
         self.controller_alive = True
@@ -214,6 +230,8 @@ class PlantProcess:
 
     def _controller_heard(self) -> None:
         for r in self.sub_hb.drain():
+            if self._meeting_frame is not None and self._meeting_frame(r.payload):
+                continue
             hb = self.dec_hb.decode(r.payload)
             if hb is not None:
                 self._last_controller_ns = r.receive_ns
@@ -289,12 +307,15 @@ class PlantProcess:
 
     # meeting -----------------------------------------------------------------------------------
     def meet(self) -> None:
-        """Heartbeat in BOOT state until the controller (and the recorder, if asked) is there."""
+        """Meeting heartbeats (BOOT, with the plant's nonce) until the controller (and the
+        recorder, if asked) is there; then the confirmation of the controller's nonce and the
+        switch to the session keys (:mod:`link.handshake`)."""
         deadline = time.monotonic() + self.opt.meet_timeout_s
         have_ctrl = False
         while True:
-            self.heartbeat(0, State.BOOT)
-            have_ctrl = have_ctrl or any(self.dec_hb.decode(r.payload) is not None for r in self.sub_hb.drain())
+            self.pub_hb.put(self.enc.encode(hello(PLANT, self.nonce)))
+            self._meeting(self.sub_hb.drain())
+            have_ctrl = self.controller_nonce is not None
             have_rec = not self.opt.wait_for_recorder or self.pub_rec.matching
             sensors = self.pub_step if self.pub_step is not None else self.pubs[Stream.IMU].publisher
             if have_ctrl and have_rec and sensors.matching:
@@ -306,6 +327,10 @@ class PlantProcess:
                 raise TimeoutError(f"plant: no {' and '.join(missing) or 'sensor subscriber'} after "
                                    f"{self.opt.meet_timeout_s:g} s")
             time.sleep(0.05)
+        # the controller's heartbeat came after its subscriptions, so it hears both of these
+        self.pub_hb.put(self.enc.encode(hello(PLANT, self.nonce)))
+        self.pub_hb.put(self.enc.encode(confirmation(self.controller_nonce)))
+        self._start_session()
         self._last_controller_ns = time.monotonic_ns()
         # bench time 0 of a realtime run, a little ahead so the first step is not born late; the
         # controller reads it from run_info (CLOCK_MONOTONIC is system-wide on one host)
@@ -315,6 +340,23 @@ class PlantProcess:
             "settling_s": self.side.cfg.scenario.settling_s,
             "capture_radius_m": self.side.cfg.scenario.capture_radius_m,
         }, mode=self.opt.mode, epoch_monotonic_ns=self.epoch_ns, **self.opt.run_info))
+
+    def _meeting(self, received) -> None:
+        """The controller's meeting heartbeats: the newest one's nonce is the session's (a replayed
+        old one is older, so the replay check refuses it once a newer one has come)."""
+        for r in received:
+            hb = self.dec_meet.decode(r.payload)
+            if hb is not None and is_hello(hb):
+                self.controller_nonce = nonce_of(hb)
+
+    def _start_session(self) -> None:
+        """Sign and verify everything from now on with the session keys of the two nonces."""
+        down_meeting = self.link_keys.down
+        k = self.link_keys.session(self.nonce, self.controller_nonce)
+        self.enc = Encoder(PLANT, key=k.up)
+        self.dec_cmd = Decoder(Stream.FINS, key=k.down, now_ns=self._clock_ns)
+        self.dec_hb = Decoder(Stream.HEARTBEAT, key=k.down, senders=[CONTROLLER.address], drop_stale=False)
+        self._meeting_frame = MeetingFrames(down_meeting, CONTROLLER)
 
     # loops ---------------------------------------------------------------------------------------
     def run(self) -> dict:
@@ -464,8 +506,13 @@ class PlantProcess:
             # vocabulary); ``implausible_timestamp`` includes those the plant side refused
             "rejected_commands_by_reason": self._rejected_by_reason(),
             "heartbeat_decoder": self.dec_hb.stats.as_dict(),
-            # controller heartbeats dropped: unsigned, wrong key, replayed, wrong sender, malformed
-            "rejected_heartbeats": self.dec_hb.stats.rejected_security + self.dec_hb.stats.malformed,
+            "meeting_heartbeat_decoder": self.dec_meet.stats.as_dict(),
+            # the controller's meeting heartbeats that came after the switch to the session keys
+            "meeting_heartbeats_late": self._meeting_frame.seen if self._meeting_frame is not None else 0,
+            # controller heartbeats dropped (meeting and session): unsigned, wrong key, replayed,
+            # wrong sender, malformed
+            "rejected_heartbeats": sum(d.stats.rejected_security + d.stats.malformed
+                                       for d in (self.dec_hb, self.dec_meet)),
             "events_sent": self.events_sent,
             "pid": os.getpid(),
             "_per_command": {"t_ns": self.applied_t_ns, "applied_after_ns": self.applied_after_ns},

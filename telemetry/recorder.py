@@ -13,9 +13,15 @@ What is decoded how:
 
 * MAVLink keys (``sensors/*``, ``truth/state``, ``cmd/fins``, ``heartbeat/<c>``, ``sync/step``;
   a ``sync/lockstep`` payload is taken apart and each frame filed under the key it stands for):
-  :class:`link.messages.Decoder`, one per key; given the run's signing key, every frame (all are
-  signed) is checked against it, and unsigned, wrong-key and replayed ones are rejected and
-  counted by reason (``rejected_security`` in the stats). Nothing is dropped as stale: the recorder
+  :class:`link.messages.Decoder`, one per key. A run's recorder holds the run's up key only (a
+  verify-only view: it cannot forge a command): the plant's frames are checked against it, the
+  meeting heartbeats directly and everything after the meeting under the up key of the session,
+  derived from the two nonces the plant's last meeting heartbeats carry (:mod:`link.handshake`);
+  the controller's frames (commands, its heartbeats) are recorded with their signatures
+  unchecked and counted as ``unverified`` (the plant's own accept/reject counts are the authority
+  on commands). Given one key for everything instead (``key``), every frame is checked against
+  it. Unsigned, wrong-key and replayed frames are rejected and counted by reason
+  (``rejected_security`` in the stats). Nothing is dropped as stale: the recorder
   logs what arrived (counted in the decoder's statistics), except that a signed frame repeated or
   older than its stream's last fails the signature's replay check. Rejected frames are counted
   per reason and reported as one warning per key and flush in ``events``.
@@ -49,7 +55,8 @@ from link import records
 from link.geodetic import GeodeticOrigin
 from link.keys import Keys
 from link.messages import Decoder, DecodeStats, Stream
-from link.samples import PLANT, State
+from link.handshake import is_confirmation, is_hello, nonce_of
+from link.samples import COMPONENTS, PLANT, State
 from link.signing import DEFAULT_KEY_ENV, SigningKey, SigningKeyError
 from link.transport import by_msg_id, frame_msg_id, split_frames
 
@@ -110,6 +117,8 @@ class KeyStats:
     decoded: int = 0
     rejected: int = 0
     undecoded: int = 0
+    #: decoded with the signature unchecked (the controller's frames, to a recorder holding the up key)
+    unverified: int = 0
     reasons: dict = dataclasses.field(default_factory=lambda: defaultdict(int))
     #: records carrying a header ``seq`` (0, 1, 2, ... per key and ``source``, as several processes
     #: publish events on one key): source -> [records seen, highest seq]
@@ -152,8 +161,13 @@ class Recorder:
     tlog_path : str or path-like, optional
         MAVLink log to create; None: no ``.tlog``.
     key : SigningKey, optional
-        The run's signing key: every MAVLink frame must carry a valid signature under it. Without it
-        the fin frames are counted and written to the ``.tlog`` but not decoded (said once in
+        One key for every MAVLink frame: each must carry a valid signature under it.
+    up_key : SigningKey, optional
+        Instead of ``key``: the run's up key (:meth:`link.signing.LinkKeys.of_run`), the
+        recorder's verify-only view. The plant's frames must be signed with it (meeting
+        heartbeats) or with the up key of the session (everything after the meeting); the
+        controller's are decoded unchecked and counted as ``unverified``. With neither key the
+        fin frames are counted and written to the ``.tlog`` but not decoded (said once in
         ``events``), and the other frames are decoded unchecked.
     recording_id : str, optional
         Rerun recording id (e.g. the run's key prefix); default: a random one.
@@ -164,14 +178,21 @@ class Recorder:
         Send the default blueprint (:func:`telemetry.blueprint.default_blueprint`) into the file.
     """
 
-    def __init__(self, rrd_path, tlog_path=None, *, key: SigningKey | None = None,
+    def __init__(self, rrd_path, tlog_path=None, *, key: SigningKey | None = None, up_key: SigningKey | None = None,
                  recording_id: str | None = None, wall_offset_ns: int | None = None, blueprint: bool = True):
+        if key is not None and up_key is not None:
+            raise ValueError("give the recorder one key for every frame (key) or the run's up key (up_key), not both")
         self.rrd_path = Path(rrd_path)
         self.wall_offset_ns = (time.time_ns() - time.monotonic_ns()) if wall_offset_ns is None else int(wall_offset_ns)
         self._lock = threading.Lock()
         self._flush_lock = threading.Lock()
         self._buffer: list[tuple[str, bytes, int]] = []
         self._key = key
+        self._up = up_key
+        self._plant_key = up_key  # the run's up key until the meeting, the session's after it
+        self._plant_nonce: int | None = None
+        self.session_nonces: tuple[int, int] | None = None
+        self._plant_keys: dict[str, Stream] = {}  # keys whose decoder verifies with _plant_key
         self._decoders: dict[str, Decoder] = {}
         self.keys: dict[str, KeyStats] = defaultdict(KeyStats)
         self.run_info: dict | None = None
@@ -198,7 +219,7 @@ class Recorder:
             {"wall_offset_ns": self.wall_offset_ns, "receive_clock": "CLOCK_MONOTONIC + wall_offset_ns"})),
             static=True)
         self._tlog = RunTlog(tlog_path) if tlog_path is not None else None
-        if key is None:
+        if key is None and up_key is None:
             self._say_once("no-key", "warning", "recorder: no signing key given: fin commands (cmd/fins) are "
                            "counted and written to the .tlog but not decoded")
 
@@ -257,14 +278,14 @@ class Recorder:
                 st.reasons["unknown_key"] += 1
                 self._say_once(f"unknown:{key}", "warning", f"recorder: payloads on unknown key {key!r} dropped")
                 return
-        if stream is Stream.FINS and self._key is None:
+        if stream is Stream.FINS and self._key is None and self._up is None:
             st.undecoded += 1
             if _frame_complete(payload):
                 self._write_tlog(payload, recv_ns)
             return
         dec = self._decoders.get(key)
         if dec is None:
-            dec = self._decoders[key] = Decoder(stream, key=self._key, drop_stale=False)
+            dec = self._decoders[key] = self._decoder(key, stream)
         security_before = dec.stats.rejected_security
         sample = dec.decode(payload)
         if sample is None:
@@ -273,6 +294,13 @@ class Recorder:
                 self._write_tlog(payload, recv_ns)  # a genuine frame on the wire, just not admitted
             return
         st.decoded += 1
+        if self._up is not None and key not in self._plant_keys:
+            st.unverified += 1
+        if stream is Stream.HEARTBEAT and sample.state in (State.BOOT, State.STANDBY):
+            # a meeting heartbeat: its time field carries a nonce (link.handshake); it is of bench time 0
+            if self._up is not None and key in self._plant_keys:
+                self._meeting(sample)
+            sample = dataclasses.replace(sample, t_ns=0)
         self._write_tlog(payload, recv_ns, sample.t_ns)
         self._max_t_ns = max(self._max_t_ns, sample.t_ns)
         for f in dataclasses.fields(sample):
@@ -282,6 +310,35 @@ class Recorder:
             rows[f"{base}/{f.name}"].add(sample.t_ns, recv_ns, v)
         if stream is Stream.HEARTBEAT:
             self._heartbeat(sample, recv_ns)
+
+    def _decoder(self, key: str, stream: Stream) -> Decoder:
+        """The decoder of ``key``: one key for everything; or, holding the up key, the plant's
+        frames verified with the current plant key and the controller's unverified."""
+        if self._up is None:
+            return Decoder(stream, key=self._key, drop_stale=False)
+        if stream is Stream.FINS or (stream is Stream.HEARTBEAT and key != scene.HEARTBEAT_PREFIX + PLANT.name):
+            others = [c.address for c in COMPONENTS.values() if c.address != PLANT.address]
+            return Decoder(stream, unverified=True, drop_stale=False,
+                           senders=others if stream is Stream.HEARTBEAT else None)
+        self._plant_keys[key] = stream
+        return self._plant_decoder(stream)
+
+    def _plant_decoder(self, stream: Stream) -> Decoder:
+        return Decoder(stream, key=self._plant_key, drop_stale=False,
+                       senders=[PLANT.address] if stream is Stream.HEARTBEAT else None)
+
+    def _meeting(self, hb) -> None:
+        """A plant meeting heartbeat (verified): its nonce, or the confirmation of the controller's
+        that starts the session (:mod:`link.handshake`)."""
+        if is_hello(hb):
+            self._plant_nonce = nonce_of(hb)
+        elif is_confirmation(hb) and self._plant_nonce is not None:
+            self.session_nonces = (self._plant_nonce, nonce_of(hb))
+            self._plant_key = self._up.for_session(*self.session_nonces)
+            for k, stream in self._plant_keys.items():  # the same counters, now under the session key
+                new = self._plant_decoder(stream)
+                new.stats = self._decoders[k].stats
+                self._decoders[k] = new
 
     def _heartbeat(self, hb, recv_ns: int) -> None:
         before = self._heartbeat_state.get(hb.component)
@@ -518,7 +575,7 @@ class Recorder:
             "tlog_frames": self._tlog.frames if self._tlog is not None else 0,
             "tlog_info": self._tlog.stats() if self._tlog is not None else None,
             "keys": {k: {"frames": s.frames, "bytes": s.bytes, "decoded": s.decoded, "rejected": s.rejected,
-                         "undecoded": s.undecoded, "reasons": dict(s.reasons),
+                         "undecoded": s.undecoded, "unverified": s.unverified, "reasons": dict(s.reasons),
                          **({"decoder": decoders[k]} if k in decoders else {}),
                          **({"seq_lost": s.seq_lost} if s.seq_lost is not None else {})}
                      for k, s in sorted(self.keys.items())},
@@ -527,6 +584,12 @@ class Recorder:
             "rejected": sum(s.rejected for s in self.keys.values()),
             # MAVLink frames refused by the signature and source checks, by reason, every key
             "rejected_security": {r: sum(d[r] for d in decoders.values()) for r in DecodeStats.SECURITY},
+            # what the signatures were checked with, and the frames decoded without a check
+            "verification": ("up key: the plant's frames verified, the controller's recorded unverified"
+                             if self._up is not None else "one key: every frame verified" if self._key is not None
+                             else "none: no key"),
+            "unverified": sum(s.unverified for s in self.keys.values()),
+            "session_started": self.session_nonces is not None,
             "samples_logged": self.samples_logged,
             "flushes": len(self.flush_s),
             "flush_ms": {"mean": float(flush.mean() * 1e3), "max": float(flush.max() * 1e3), "total": busy * 1e3},
@@ -585,7 +648,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--connect-timeout-s", type=float, default=60.0, metavar="S",
                    help="how long a client keeps trying to reach --connect (default 60)")
     p.add_argument("--key-env", default=DEFAULT_KEY_ENV, metavar="VAR",
-                   help=f"environment variable holding the signing key as hex (default {DEFAULT_KEY_ENV})")
+                   help=f"environment variable holding the signing secret as hex (default {DEFAULT_KEY_ENV}): "
+                        "the recorder derives the run's up key from it and drops it from its environment")
+    p.add_argument("--up-key-env", default=None, metavar="VAR",
+                   help="environment variable holding the run's up key as hex instead (what `drogue-hil run` "
+                        "hands its recorder: it verifies the plant's frames and cannot sign a command)")
     p.add_argument("--flush-s", type=float, default=FLUSH_PERIOD_S, help="flush period, s (default 0.5)")
     p.add_argument("--sched", choices=("idle", "other"), default="other",
                    help="other (default): normal scheduling, niced (--nice); idle: SCHED_IDLE, the recorder "
@@ -627,12 +694,10 @@ def main(argv: list[str] | None = None) -> int:
             os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
         except OSError as e:
             print(f"drogue-hil record: SCHED_IDLE refused ({e.strerror}); running niced only", file=sys.stderr)
-    key = None
-    if os.environ.get(args.key_env):
-        try:
-            key = SigningKey.from_env(args.key_env).for_run(args.prefix)  # the run's key, as the plant's
-        except SigningKeyError as e:
-            return fail(str(e))
+    try:
+        up_key = _up_key(args)
+    except SigningKeyError as e:
+        return fail(str(e))
     try:
         args.out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
@@ -651,7 +716,7 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
     try:
-        recorder = Recorder(rrd, tlog, key=key, recording_id=args.prefix)
+        recorder = Recorder(rrd, tlog, up_key=up_key, recording_id=args.prefix)
     except (OSError, RuntimeError, ValueError) as e:
         return fail(f"cannot create the recording files ({rrd}, {tlog}): {e}")
     skip = len(keys.prefix) + 1
@@ -701,6 +766,21 @@ def main(argv: list[str] | None = None) -> int:
           f"{stats['samples_logged']} samples, stopped by {reason['why']}; {rrd}, {tlog}, {stats_path}",
           file=sys.stderr)
     return 0
+
+
+def _up_key(args) -> SigningKey | None:
+    """The run's up key, the only key the recorder keeps: from ``--up-key-env``, or derived from
+    the secret in ``--key-env`` (a hand-started recorder); either variable is then removed from
+    the environment. None when neither is set."""
+    if args.up_key_env is not None:
+        up = SigningKey.from_env(args.up_key_env)
+        os.environ.pop(args.up_key_env, None)
+        return up
+    if not os.environ.get(args.key_env):
+        return None
+    up = SigningKey.from_env(args.key_env).for_run(args.prefix).for_direction("up")  # never the down key
+    os.environ.pop(args.key_env, None)  # the secret signs commands: not kept a moment longer
+    return up
 
 
 def _write_json(path: Path, obj: dict) -> None:

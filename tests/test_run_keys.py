@@ -8,7 +8,7 @@ import argparse
 import pytest
 
 from link.messages import Decoder, Encoder, Stream
-from link.signing import SignatureChecker, SigningKey, SigningKeyError, generate_key, hkdf_sha256
+from link.signing import LinkKeys, SignatureChecker, SigningKeyError, generate_key, hkdf_sha256
 
 from test_link_messages import CONTROLLER, TS0, cmd
 
@@ -55,5 +55,8 @@ def test_the_process_commands_sign_with_the_runs_key(monkeypatch):
     cfg = load_config(resolve_scenario_path("wake"))
     args = argparse.Namespace(link_profile=None, latency_ms=None, jitter_ms=None, loss=None, prefix="drogue/run-x")
     key, _, _, keys = process_link(args, cfg)
-    assert keys.prefix == "drogue/run-x" and key == secret.for_run("drogue/run-x") and key != secret
-    assert isinstance(key, SigningKey)
+    run_key = secret.for_run("drogue/run-x")
+    assert keys.prefix == "drogue/run-x" and isinstance(key, LinkKeys)
+    # the run's two direction keys, each other than the run key and the secret
+    assert key.up == run_key.for_direction("up") and key.down == run_key.for_direction("down")
+    assert len({key.up, key.down, run_key, secret}) == 4

@@ -56,7 +56,10 @@ def _check_outputs(tmp_path, traffic):
         assert stats["keys"][k]["rejected"] == 0, k
     r = read_recording(tmp_path / "run.rrd")
     assert len(r.entities["/plant/p_TD_T"]) == traffic.counts["telemetry/plant"]
-    assert len(r.entities["/controller/fins/delta_fwd_rad"]) == traffic.counts["cmd/fins"]  # key from --key-env
+    # the controller's frames recorded unverified: the recorder holds the up key only
+    assert len(r.entities["/controller/fins/delta_fwd_rad"]) == traffic.counts["cmd/fins"]
+    assert stats["keys"]["cmd/fins"]["unverified"] == traffic.counts["cmd/fins"]
+    assert stats["verification"].startswith("up key")
     assert r.run_info()["meta"]["control"] is True
     counts = count_by_type(tmp_path / "run.tlog")
     assert counts["HIGHRES_IMU"] == traffic.counts["sensors/imu"]
@@ -71,7 +74,8 @@ def test_recorder_process_records_a_run_and_stops_on_sigterm(tmp_path):
     key = SigningKey.generate()
     keys = Keys.for_run(new_run_id())
     endpoint = free_tcp_endpoint()
-    traffic = make_traffic(0.3, key=key.for_run(keys.prefix), poweroff=False)  # the run's key; the recorder gets the secret
+    # the run's up key (synthetic traffic has no meeting: no session keys); the recorder gets the secret
+    traffic = make_traffic(0.3, key=key.for_run(keys.prefix).for_direction("up"), poweroff=False)
     with session("peer", listen=[endpoint]) as s:
         proc = _start(tmp_path, keys.prefix, endpoint, key)
         try:
@@ -100,7 +104,7 @@ def test_recorder_process_stops_by_itself_after_plant_poweroff(tmp_path):
     key = SigningKey.generate()
     keys = Keys.for_run(new_run_id())
     endpoint = free_tcp_endpoint()
-    traffic = make_traffic(0.3, key=key.for_run(keys.prefix), poweroff=True)
+    traffic = make_traffic(0.3, key=key.for_run(keys.prefix).for_direction("up"), poweroff=True)
     with session("peer", listen=[endpoint]) as s:
         proc = _start(tmp_path, keys.prefix, endpoint, key)
         try:

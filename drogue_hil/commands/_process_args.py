@@ -69,16 +69,20 @@ def scenario_config(args) -> Config:
 
 
 def process_link(args, cfg: Config):
-    """``(signing key, up profile, down profile, keys)`` of a plant or controller process; the key is
-    the run's (:meth:`link.signing.SigningKey.for_run` of the configured secret and the prefix)."""
+    """``(link keys, up profile, down profile, keys)`` of a plant or controller process. The link
+    keys are the run's two direction keys (:meth:`link.signing.LinkKeys.of_run` of
+    :meth:`link.signing.SigningKey.for_run` of the configured secret and the prefix); the process
+    signs its meeting heartbeats with them and everything else with the session keys the meeting
+    gives (:mod:`link.handshake`)."""
     from link.keys import Keys
+    from link.signing import LinkKeys
 
     from ..linkconfig import run_profiles, signing_key
 
     up, down = run_profiles(cfg, args.link_profile, args.latency_ms, args.jitter_ms, args.loss)
     keys = Keys(args.prefix or f"{cfg.link.key_root}/bench")
-    # the run's own key: a frame signed under another prefix never verifies here
-    return signing_key(cfg).for_run(keys.prefix), up, down, keys
+    # the run's own keys: a frame signed under another prefix never verifies here
+    return LinkKeys.of_run(signing_key(cfg).for_run(keys.prefix)), up, down, keys
 
 
 def write_report(path: Path | None, report: dict) -> None:
