@@ -403,12 +403,15 @@ class Launcher:
             self._say(f"controller lost: its last command came at t = {p['controller_lost_at_s']:.2f} s, declared "
                       f"lost at t = {p['controller_lost_declared_at_s']:.2f} s: the plant flew on in fail-safe")
         out["telemetry_dropped"] = None
+        out["telemetry_dropped_by_key"] = None
         out["recording"] = None
         out["recorder"] = None
         if rec is not None:
             out["recording"] = {k: rec.get(k) for k in ("rrd", "tlog") if k in rec} or None
             out["recorder"] = {k: v for k, v in rec.items() if k not in ("rrd", "tlog")}
-            out["telemetry_dropped"] = sum(int(k.get("seq_lost") or 0) for k in rec.get("keys", {}).values())
+            by_key = _dropped_by_key(plant, ctrl, rec)
+            out["telemetry_dropped_by_key"] = by_key
+            out["telemetry_dropped"] = sum(by_key.values())
         out["events"] = self.events
         out["failures"] = self._failures(failure, plant, ctrl, rec)
         out["failed"] = bool(out["failures"])
@@ -470,6 +473,30 @@ class Launcher:
                 out.append(f"recording incomplete: the recorder {how} before it had drained the run "
                            f"(its last statistics: {r.report}; log: {r.log})")
         return out
+
+
+def _dropped_by_key(plant: dict | None, ctrl: dict | None, rec: dict) -> dict[str, int]:
+    """Telemetry the recorder never saw, per key: what the processes published for it less the
+    frames the recorder received there, for every key whose publishers all reported (the plant
+    and the controller share ``telemetry/events``). A key no process reported on counts its
+    records missing from their sequence numbers instead (records the recorder did see, numbered
+    past a gap)."""
+    published: dict[str, list[int | None]] = {}
+    for report in (plant, ctrl):
+        for key, n in ((report or {}).get("recorder_published") or {}).items():
+            published.setdefault(key, []).append(n)
+    shared = {"telemetry/events"}
+    keys = rec.get("keys", {})
+    out = {}
+    for key, counts in published.items():
+        if key in shared and (plant is None or ctrl is None):
+            continue
+        seen = int((keys.get(key) or {}).get("frames", 0))
+        out[key] = max(sum(counts) - seen, 0)
+    for key, k in keys.items():
+        if key not in out and key not in published and k.get("seq_lost"):
+            out[key] = int(k["seq_lost"])
+    return out
 
 
 def _round_trip(plant_cmds: dict | None, ctrl_cmds: dict | None) -> dict:

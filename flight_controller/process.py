@@ -445,6 +445,9 @@ class ControllerProcess:
     def report(self, wall_s: float) -> dict:
         dec = {k.rsplit("/", 1)[-1]: d.stats for k, d in self.decoders.items()}
         return {
+            # what went out for the recorder, per key (relative to the prefix; see the plant's)
+            "recorder_published": {"telemetry/controller": self.pub_rec.sent, "telemetry/events": self.pub_events.sent,
+                                   "telemetry/link/controller": self.pub_link.sent},
             "mode": self.opt.mode,
             "wall_s": wall_s,
             "scheduling": self.sched,

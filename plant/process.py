@@ -154,7 +154,9 @@ class PlantProcess:
         # the arrival stamp of the Python-side FIFO)
         self.sub_cmd = (Subscriber(session, keys.fins, fifo=10_000) if realtime
                         else Subscriber(session, keys.fins, channel=10_000))
-        self.sub_hb = Subscriber(session, keys.heartbeat("controller"), ring=4)
+        # every heartbeat read and judged (a ring would let a flood of forged ones overwrite the
+        # genuine one unseen); what a full FIFO drops is counted (``heartbeats_unread``)
+        self.sub_hb = Subscriber(session, keys.heartbeat("controller"), fifo=10_000)
         self.epoch_ns: int | None = None  # monotonic time of bench time 0 (set when the processes meet)
         self.dec_cmd = Decoder(Stream.FINS, key=self.link_keys.down, now_ns=self._clock_ns)
         # liveness, not data: a repeated stamp (the POWEROFF beat right after the last periodic one)
@@ -513,6 +515,12 @@ class PlantProcess:
             # wrong sender, malformed
             "rejected_heartbeats": sum(d.stats.rejected_security + d.stats.malformed
                                        for d in (self.dec_hb, self.dec_meet)),
+            "heartbeats_unread": self.sub_hb.overflowed,
+            # what went out for the recorder, per key (relative to the prefix): the run summary's
+            # ``telemetry_dropped`` is this less what the recorder saw
+            "recorder_published": {"truth/state": self.pub_truth.sent, "telemetry/plant": self.pub_rec.sent,
+                                   "telemetry/events": self.pub_events.sent, "telemetry/run_info": self.pub_info.sent,
+                                   "telemetry/link/plant": self.pub_link.sent},
             "events_sent": self.events_sent,
             "pid": os.getpid(),
             "_per_command": {"t_ns": self.applied_t_ns, "applied_after_ns": self.applied_after_ns},

@@ -154,7 +154,9 @@ def test_a_killed_recorder_is_named_with_how_it_ended(reports, tmp_path):
     rec = _killed_child(tmp_path, "recorder", '{"keys": {}}')
     s = _launcher(tmp_path, {"plant": dict(reports["plant"], seed=1), "controller": reports["controller"],
                              "recorder": {"keys": {"telemetry/plant": {"seq_lost": 3}}}}, {"recorder": rec}).summary(1.0, None)
-    assert s["telemetry_dropped"] == 3
+    published = sum(reports["plant"]["recorder_published"].values()) + sum(
+        reports["controller"]["recorder_published"].values())
+    assert published > 0 and s["telemetry_dropped"] == published  # the recorder saw none of them
     (cause,) = s["failures"]
     assert "recording incomplete: the recorder ended (killed by SIGKILL) without a word" in cause
     assert "None" not in cause
@@ -170,3 +172,19 @@ def test_the_human_summary_says_what_is_unknown_and_what_was_rejected(reports, t
     assert "telemetry records dropped unknown" in text  # no recorder ran
     text = human(_launcher(tmp_path, {"plant": plant}).summary(1.0, None))
     assert "received unknown, lost unknown" in text and "fail-safe events unknown" in text
+
+
+def test_dropped_telemetry_is_what_was_published_less_what_the_recorder_saw():
+    from drogue_hil.launcher import _dropped_by_key
+
+    plant = {"recorder_published": {"truth/state": 10, "telemetry/events": 3}}
+    ctrl = {"recorder_published": {"telemetry/controller": 4, "telemetry/events": 2}}
+    rec = {"keys": {"truth/state": {"frames": 9}, "telemetry/events": {"frames": 5},
+                    "telemetry/controller": {"frames": 4}, "telemetry/other": {"frames": 7, "seq_lost": 2}}}
+    assert _dropped_by_key(plant, ctrl, rec) == {"truth/state": 1, "telemetry/events": 0,
+                                                 "telemetry/controller": 0, "telemetry/other": 2}
+    # without the controller's report the shared events key is unknown, its own keys unreported
+    assert _dropped_by_key(plant, None, rec) == {"truth/state": 1, "telemetry/other": 2}
+    # records past the last one the recorder saw count too: nothing seen at all is all lost
+    assert _dropped_by_key(plant, ctrl, {"keys": {}}) == {"truth/state": 10, "telemetry/events": 5,
+                                                          "telemetry/controller": 4}

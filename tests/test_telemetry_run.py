@@ -73,6 +73,9 @@ def run(tmp_path_factory):
     summary = json.loads((out / "summary.json").read_text())
     assert not summary.get("failed"), summary.get("error")
     assert json.loads(p.stdout) == summary
+    # lockstep publishes blocking: every record the processes sent for the recorder arrived
+    assert summary["telemetry_dropped"] == 0 and set(summary["telemetry_dropped_by_key"]) >= {
+        "truth/state", "telemetry/plant", "telemetry/controller", "telemetry/events"}
     files = {n: json.loads((out / f"{n}.json").read_text()) for n in ("plant", "controller", "recorder")}
     rec = read_recording(out / "run.rrd")
     reviewed = review.review([out / "run.rrd"], out / "review")
