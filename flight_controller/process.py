@@ -47,7 +47,7 @@ from link.impairments import NONE, LinkProfile
 from link.keys import Keys
 from link.messages import DecodeStats, Decoder, Encoder, Stream
 from link.samples import CONTROLLER, PLANT, AttitudeSample, Heartbeat, ImuSample, State
-from link.handshake import MeetingFrames, hello, is_confirmation, is_hello, nonce_of
+from link.handshake import WRONG_KEY_HINT_S, MeetingFrames, hello, is_confirmation, is_hello, nonce_of, wrong_key_hint
 from link.signing import LinkKeys, SigningKey, new_nonce
 from link.transport import ImpairedPublisher, Publisher, Subscriber, by_msg_id, frame_msg_id, split_frames
 
@@ -273,8 +273,14 @@ class ControllerProcess:
     def meet(self) -> None:
         """Meeting heartbeats (BOOT, with the controller's nonce) until the plant has sent its
         nonce and confirmed ours; then the switch to the session keys (:mod:`link.handshake`)."""
-        deadline = time.monotonic() + self.opt.meet_timeout_s
+        started = time.monotonic()
+        deadline = started + self.opt.meet_timeout_s
+        hinted = False
         while True:
+            hint = None if self.plant_nonce is not None else wrong_key_hint(self.dec_meet.stats, "plant")
+            if hint and not hinted and time.monotonic() - started > WRONG_KEY_HINT_S:
+                print(f"controller: still waiting for the plant: {hint}", file=sys.stderr, flush=True)
+                hinted = True
             if self._meeting_frame is None:  # not confirmed yet
                 self.pub_hb.put(self.enc.encode(hello(CONTROLLER, self.nonce)))
                 self._meeting(self.sub_hb.drain())
@@ -285,7 +291,8 @@ class ControllerProcess:
             if self._stop.is_set():
                 raise RuntimeError(f"controller: stopped by {self.stop_reason} while waiting for the plant")
             if time.monotonic() > deadline:
-                raise TimeoutError(f"controller: no plant after {self.opt.meet_timeout_s:g} s")
+                raise TimeoutError(f"controller: no plant after {self.opt.meet_timeout_s:g} s"
+                                   + (f" ({hint})" if hint else ""))
             time.sleep(0.05)
 
     def _meeting(self, received) -> None:

@@ -80,3 +80,22 @@ class MeetingFrames:
             ok = False
         self.seen += ok
         return ok
+
+
+#: Meeting this long with the peer's heartbeats arriving but none verifying, a process says so (s).
+WRONG_KEY_HINT_S = 5.0
+
+
+def wrong_key_hint(stats, peer: str) -> str | None:
+    """Why a meeting may not happen, from the meeting decoder's ``stats`` (:class:`link.messages.DecodeStats`)
+    when heartbeats claiming to be ``peer``'s came but none verified; None when one did or none came.
+
+    The usual cause is a different secret or key prefix on the two sides (a forger on the network
+    gives the same picture, which is why this is said, not acted on: the meeting goes on until its
+    timeout)."""
+    failed = stats.bad_signature + stats.unsigned
+    if stats.accepted or not failed:
+        return None
+    return (f"{failed} meeting heartbeats from the {peer} failed their signature check ({stats.bad_signature} "
+            f"signed with another key, {stats.unsigned} unsigned) and none verified: do both sides use the same "
+            f"signing key (the environment variable or link.signing_key_file) and the same --prefix?")

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import os
 import signal
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -40,7 +41,7 @@ from link.impairments import NONE, LinkProfile
 from link.keys import Keys
 from link.messages import DecodeStats, Decoder, Encoder, Stream, stream_of
 from link.samples import CONTROLLER, PLANT, FinCommand, Heartbeat, State, StepMarker
-from link.handshake import MeetingFrames, confirmation, hello, is_hello, nonce_of
+from link.handshake import WRONG_KEY_HINT_S, MeetingFrames, confirmation, hello, is_hello, nonce_of, wrong_key_hint
 from link.signing import LinkKeys, SigningKey, new_nonce
 from link.transport import ImpairedPublisher, Publisher, Subscriber, join_frames
 
@@ -312,12 +313,17 @@ class PlantProcess:
         """Meeting heartbeats (BOOT, with the plant's nonce) until the controller (and the
         recorder, if asked) is there; then the confirmation of the controller's nonce and the
         switch to the session keys (:mod:`link.handshake`)."""
-        deadline = time.monotonic() + self.opt.meet_timeout_s
-        have_ctrl = False
+        started = time.monotonic()
+        deadline = started + self.opt.meet_timeout_s
+        have_ctrl, hinted = False, False
         while True:
             self.pub_hb.put(self.enc.encode(hello(PLANT, self.nonce)))
             self._meeting(self.sub_hb.drain())
             have_ctrl = self.controller_nonce is not None
+            hint = None if have_ctrl else wrong_key_hint(self.dec_meet.stats, "controller")
+            if hint and not hinted and time.monotonic() - started > WRONG_KEY_HINT_S:
+                print(f"plant: still waiting for the controller: {hint}", file=sys.stderr, flush=True)
+                hinted = True
             have_rec = not self.opt.wait_for_recorder or self.pub_rec.matching
             sensors = self.pub_step if self.pub_step is not None else self.pubs[Stream.IMU].publisher
             if have_ctrl and have_rec and sensors.matching:
@@ -327,7 +333,7 @@ class PlantProcess:
             if time.monotonic() > deadline:
                 missing = [n for n, ok in (("controller", have_ctrl), ("recorder", have_rec)) if not ok]
                 raise TimeoutError(f"plant: no {' and '.join(missing) or 'sensor subscriber'} after "
-                                   f"{self.opt.meet_timeout_s:g} s")
+                                   f"{self.opt.meet_timeout_s:g} s" + (f" ({hint})" if hint else ""))
             time.sleep(0.05)
         # the controller's heartbeat came after its subscriptions, so it hears both of these
         self.pub_hb.put(self.enc.encode(hello(PLANT, self.nonce)))
