@@ -110,6 +110,10 @@ def _endpoints(values: Iterable[str] | str, role: str) -> list[str]:
 
 
 # sessions -----------------------------------------------------------------------------------------
+#: Batches queued per link at data priority (Zenoh's largest, 16; its default is 2).
+TX_QUEUE_DATA_BATCHES = 16
+
+
 def make_config(mode: str = "peer", listen: Sequence[str] | None = None, connect: Sequence[str] = (),
                 scouting: bool = False, extra: dict | None = None) -> zenoh.Config:
     """The :class:`zenoh.Config` that :func:`open_session` opens (arguments as there).
@@ -132,6 +136,9 @@ def make_config(mode: str = "peer", listen: Sequence[str] | None = None, connect
         "connect/endpoints": connect,
         "scouting/multicast/enabled": scouting,
         "scouting/gossip/enabled": scouting,
+        # batches queued per link at data priority (Zenoh's default 2): a telemetry publisher that
+        # drops rather than blocks (realtime) found the queue full after a VM stall of a few ms
+        "transport/link/tx/queue/size/data": TX_QUEUE_DATA_BATCHES,
         **(extra or {}),
     }
     config = zenoh.Config()
