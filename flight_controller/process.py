@@ -7,7 +7,11 @@ key of the session; unsigned, wrong-key, replayed and malformed frames are dropp
 reason (``rejected`` in the report). Its own commands and heartbeats are signed with the down key
 of the session. The session keys come from the meeting (:mod:`link.handshake`): the controller
 sends meeting heartbeats with its nonce, signed with the run's down key, until the plant has
-confirmed that nonce in a heartbeat signed with the run's up key.
+confirmed that nonce in a heartbeat signed with the run's up key. Its telemetry records are tagged
+with the down key of the session (:class:`link.records.RecordSigner`); the one record of the
+plant it acts on, run_info (the realtime epoch), must carry a valid tag of the plant's up key of
+the session and a fresh number (:class:`link.records.RecordVerifier`), else it is counted by
+reason in ``rejected`` and passed over.
 
 Nothing stamped in the future is adopted: the sensor and step-marker decoders hold the controller's
 clock (:meth:`ControllerProcess._clock_ns`) and reject a frame stamped more than
@@ -98,16 +102,23 @@ class ControllerProcess:
         self.pub_cmd = ImpairedPublisher(Publisher(session, keys.fins, block=True),
                                          options.down if realtime else NONE, (options.seed, 21))
         self.pub_hb = Publisher(session, keys.heartbeat(CONTROLLER.name), block=True)
+        # every record tagged with the down key (link.records, Authentication); the plant's
+        # run_info verified with the up key (_plant_epoch); both the session's once it exists
+        self.rec_signer = records.RecordSigner(self.link_keys.down, "down")
+        self.rec_in = records.RecordVerifier({"up": self.link_keys.up})
+        tagged = self.rec_signer.publisher
         # lockstep: batched by Zenoh, not one socket write per record (see plant.process)
-        self.pub_rec = Publisher(session, keys.telemetry("controller"), block=block, express=realtime)
-        self.pub_events = Publisher(session, keys.telemetry("events"), block=True)
-        self.pub_link = Publisher(session, keys.telemetry("link/controller"), block=block)
+        self.pub_rec = tagged(Publisher(session, keys.telemetry("controller"), block=block, express=realtime), keys)
+        self.pub_events = tagged(Publisher(session, keys.telemetry("events"), block=True), keys)
+        self.pub_link = tagged(Publisher(session, keys.telemetry("link/controller"), block=block), keys)
         if realtime:
             self.sub_sensors = Subscriber(session, keys.sensors_all, fifo=100_000)
         else:  # one payload per step: the step's sensor frames, then its marker (see link.keys)
             self.sub_step = Subscriber(session, keys.lockstep, channel=100_000)
         self.sub_hb = Subscriber(session, keys.heartbeat("plant"), fifo=1000)
-        self.sub_info = Subscriber(session, keys.telemetry("run_info"), ring=1)
+        # every record read and judged (a ring would let a forged run_info overwrite the genuine one)
+        self.sub_info = Subscriber(session, keys.telemetry("run_info"), fifo=10_000)
+        self._info_name = keys.telemetry("run_info")[len(keys.prefix) + 1:]
         self.keys = keys
         self._use_keys(self.link_keys)
         # the plant's meeting heartbeats (its nonce, the confirmation of ours); after the meeting,
@@ -147,6 +158,8 @@ class ControllerProcess:
     def _use_keys(self, k: LinkKeys) -> None:
         """Sign with ``k.down``; verify everything from the plant with ``k.up``."""
         self.enc = Encoder(CONTROLLER, key=k.down)
+        self.rec_signer.rekey(k.down)
+        self.rec_in.rekey("up", k.up)
         # everything from the plant must be signed (link.messages: signing), and stamped no later
         # than the controller's clock allows
         self.decoders = {self.keys.of(s.value): Decoder(s, key=k.up, now_ns=self._clock_ns)
@@ -200,15 +213,19 @@ class ControllerProcess:
         self.side.offer(sample)
 
     def _plant_epoch(self) -> int | None:
-        """The plant's bench-time epoch (monotonic ns) from its run_info record, if it comes."""
-        r = self.sub_info.recv(timeout_s=min(self.opt.peer_timeout_s, 2.0))
-        if r is None:
-            return None
-        try:
-            epoch = records.decode(r.payload).meta.get("epoch_monotonic_ns")
-        except records.RecordError:
-            return None
-        return int(epoch) if isinstance(epoch, int) else None
+        """The plant's bench-time epoch (monotonic ns) from its run_info record, if one verified
+        under the plant's up key of the session comes (:class:`link.records.RecordVerifier`);
+        what fails the check is counted by reason (``rejected``) and passed over."""
+        deadline = time.monotonic() + min(self.opt.peer_timeout_s, 2.0)
+        while True:
+            r = self.sub_info.recv(timeout_s=max(deadline - time.monotonic(), 0.0))
+            if r is None:
+                return None
+            rec = self.rec_in.check(self._info_name, r.payload)
+            if rec is None or rec.kind != "run_info":
+                continue
+            epoch = rec.meta.get("epoch_monotonic_ns")
+            return int(epoch) if isinstance(epoch, int) and not isinstance(epoch, bool) else None
 
     def _plant_heartbeats(self, received=None) -> None:
         """The plant's heartbeats received since the last look (or ``received``)."""
@@ -440,13 +457,18 @@ class ControllerProcess:
     def _rejected_by_reason(self) -> dict[str, int]:
         """Frames from the plant dropped: the security reasons of :class:`link.messages.DecodeStats`
         one by one, ``implausible_timestamp`` (stamped too far ahead of the controller's clock),
-        ``malformed`` and ``unexpected_key`` (on a key of no sensor stream). Each frame counts once."""
+        ``malformed`` and ``unexpected_key`` (on a key of no sensor stream). Each frame counts once.
+        The plant's records refused (run_info, realtime: :meth:`_plant_epoch`) count under the same
+        reasons (:data:`link.records.REJECTIONS`)."""
         stats = [d.stats for d in self.decoders.values()] + [self.dec_step.stats, self.dec_hb.stats,
                                                             self.dec_meet.stats]
         out = {r: sum(getattr(s, r) for s in stats) for r in DecodeStats.SECURITY}
         out["implausible_timestamp"] = self._implausible()
         out["malformed"] = sum(s.malformed for s in stats)
         out["unexpected_key"] = self.unexpected_key
+        # the plant's records refused (link.records.REJECTIONS), under the same reasons
+        for reason in records.REJECTIONS:
+            out[reason] += getattr(self.rec_in.stats, reason)
         return out
 
     def report(self, wall_s: float) -> dict:

@@ -15,7 +15,8 @@ has arrived for ``plant_command_timeout_s``. When the controller stops answering
 command within ``peer_timeout_s``; realtime: no heartbeat), the plant flies on in fail-safe to the
 end of the scenario and reports it. Every frame the plant sends (sensor frames, step markers,
 lockstep payloads, heartbeats, truth) is signed with the up key of the session, each stream on its
-own MAVLink link id (:data:`link.messages.LINK_IDS`); commands and the controller's heartbeats
+own MAVLink link id (:data:`link.messages.LINK_IDS`), and every telemetry record (run_info included)
+is tagged with it (:class:`link.records.RecordSigner`); commands and the controller's heartbeats
 must be signed with the down key of the session. The session keys come from the meeting
 (:mod:`link.handshake`: the meeting heartbeats are signed with the run's direction keys and carry
 each side's nonce). Unsigned, wrong-key, replayed and malformed frames are counted and dropped. A command stamped more
@@ -147,10 +148,14 @@ class PlantProcess:
         # instead of one socket write per record on the shared cores (~10 % of the step rate here)
         self.pub_truth = Publisher(session, keys.truth, block=block, express=realtime)
         self.pub_hb = Publisher(session, keys.heartbeat(PLANT.name), block=True)
-        self.pub_rec = Publisher(session, keys.telemetry("plant"), block=block, express=realtime)
-        self.pub_events = Publisher(session, keys.telemetry("events"), block=True)
-        self.pub_info = Publisher(session, keys.telemetry("run_info"), block=True)
-        self.pub_link = Publisher(session, keys.telemetry("link/plant"), block=block)
+        # every record tagged (link.records, Authentication): with the up key of the session once
+        # it exists (_start_session), the run's before
+        self.rec_signer = records.RecordSigner(self.link_keys.up, "up")
+        tagged = self.rec_signer.publisher
+        self.pub_rec = tagged(Publisher(session, keys.telemetry("plant"), block=block, express=realtime), keys)
+        self.pub_events = tagged(Publisher(session, keys.telemetry("events"), block=True), keys)
+        self.pub_info = tagged(Publisher(session, keys.telemetry("run_info"), block=True), keys)
+        self.pub_link = tagged(Publisher(session, keys.telemetry("link/plant"), block=block), keys)
         # lockstep waits on the command: Zenoh's own channel wakes the wait soonest (realtime needs
         # the arrival stamp of the Python-side FIFO)
         self.sub_cmd = (Subscriber(session, keys.fins, fifo=10_000) if realtime
@@ -362,6 +367,7 @@ class PlantProcess:
         down_meeting = self.link_keys.down
         k = self.link_keys.session(self.nonce, self.controller_nonce)
         self.enc = Encoder(PLANT, key=k.up)
+        self.rec_signer.rekey(k.up)
         self.dec_cmd = Decoder(Stream.FINS, key=k.down, now_ns=self._clock_ns)
         self.dec_hb = Decoder(Stream.HEARTBEAT, key=k.down, senders=[CONTROLLER.address], drop_stale=False)
         self._meeting_frame = MeetingFrames(down_meeting, CONTROLLER)

@@ -27,7 +27,14 @@ What is decoded how:
   per reason and reported as one warning per key and flush in ``events``.
 * ``telemetry/*``: :func:`link.records.decode`; a record's *kind* decides where it goes. The plant
   records' fin command and angle also go, in degrees and unwrapped, to ``fins/*``
-  (:mod:`telemetry.angles`).
+  (:mod:`telemetry.angles`). Holding the up key, the recorder checks the records' tags
+  (:class:`link.records.RecordVerifier`) as it checks the frames: the plant's records (run_info,
+  whose reference, settling time and capture radius the metrics use, among them) must be tagged
+  with the up key of the session (the run's before the meeting) and carry a fresh number; the
+  controller's are recorded unchecked and counted as ``unverified``. Refused records are counted
+  per key and reason (``malformed_record``, ``unsigned``, ``unexpected_source``, ``bad_signature``,
+  ``replayed``; all keys: ``rejected_records``). Given one key for everything (``key``) or none,
+  records are decoded unchecked (with ``key``: counted as ``unverified``).
 """
 
 from __future__ import annotations
@@ -161,12 +168,14 @@ class Recorder:
     tlog_path : str or path-like, optional
         MAVLink log to create; None: no ``.tlog``.
     key : SigningKey, optional
-        One key for every MAVLink frame: each must carry a valid signature under it.
+        One key for every MAVLink frame: each must carry a valid signature under it (records are
+        decoded unchecked and counted as ``unverified``).
     up_key : SigningKey, optional
         Instead of ``key``: the run's up key (:meth:`link.signing.LinkKeys.of_run`), the
         recorder's verify-only view. The plant's frames must be signed with it (meeting
-        heartbeats) or with the up key of the session (everything after the meeting); the
-        controller's are decoded unchecked and counted as ``unverified``. With neither key the
+        heartbeats) or with the up key of the session (everything after the meeting), and its
+        records tagged likewise (:class:`link.records.RecordVerifier`); the controller's frames and
+        records are decoded unchecked and counted as ``unverified``. With neither key the
         fin frames are counted and written to the ``.tlog`` but not decoded (said once in
         ``events``), and the other frames are decoded unchecked.
     recording_id : str, optional
@@ -193,6 +202,8 @@ class Recorder:
         self._plant_nonce: int | None = None
         self.session_nonces: tuple[int, int] | None = None
         self._plant_keys: dict[str, Stream] = {}  # keys whose decoder verifies with _plant_key
+        # the plant's records verified with _plant_key, the controller's taken unverified
+        self._records = records.RecordVerifier({"up": up_key, "down": None}) if up_key is not None else None
         self._decoders: dict[str, Decoder] = {}
         self.keys: dict[str, KeyStats] = defaultdict(KeyStats)
         self.run_info: dict | None = None
@@ -335,6 +346,7 @@ class Recorder:
         elif is_confirmation(hb) and self._plant_nonce is not None:
             self.session_nonces = (self._plant_nonce, nonce_of(hb))
             self._plant_key = self._up.for_session(*self.session_nonces)
+            self._records.rekey("up", self._plant_key)
             for k, stream in self._plant_keys.items():  # the same counters, now under the session key
                 new = self._plant_decoder(stream)
                 new.stats = self._decoders[k].stats
@@ -350,12 +362,21 @@ class Recorder:
             self.poweroff_receive_ns = recv_ns
 
     def _record(self, key: str, payload: bytes, recv_ns: int, st: KeyStats, rows, strips, drogue, receiver) -> None:
-        try:
-            r = records.decode(payload)
-        except records.RecordError:
-            st.rejected += 1
-            st.reasons["malformed_record"] += 1
-            return
+        if self._records is not None:
+            r = self._records.check(key, payload)
+            if r is None:
+                st.rejected += 1
+                st.reasons["malformed_record" if self._records.last == "malformed" else self._records.last] += 1
+                return
+            st.unverified += self._records.last == "unverified"
+        else:
+            try:
+                r = records.decode(payload)
+            except records.RecordError:
+                st.rejected += 1
+                st.reasons["malformed_record"] += 1
+                return
+            st.unverified += self._key is not None  # one key: MAVLink frames only
         st.decoded += 1
         seq = r.meta.get("seq")
         if isinstance(seq, int) and not isinstance(seq, bool) and seq >= 0:
@@ -584,9 +605,13 @@ class Recorder:
             "rejected": sum(s.rejected for s in self.keys.values()),
             # MAVLink frames refused by the signature and source checks, by reason, every key
             "rejected_security": {r: sum(d[r] for d in decoders.values()) for r in DecodeStats.SECURITY},
+            # records refused by their tags (up key only), by reason (link.records.REJECTIONS)
+            "rejected_records": ({r: getattr(self._records.stats, r) for r in records.REJECTIONS}
+                                 if self._records is not None else None),
             # what the signatures were checked with, and the frames decoded without a check
-            "verification": ("up key: the plant's frames verified, the controller's recorded unverified"
-                             if self._up is not None else "one key: every frame verified" if self._key is not None
+            "verification": ("up key: the plant's frames and records verified, the controller's recorded unverified"
+                             if self._up is not None else
+                             "one key: every MAVLink frame verified, records unverified" if self._key is not None
                              else "none: no key"),
             "unverified": sum(s.unverified for s in self.keys.values()),
             "session_started": self.session_nonces is not None,

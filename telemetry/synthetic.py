@@ -57,6 +57,12 @@ class Traffic:
         vs.append(np.atleast_1d(np.asarray(value, dtype=np.float64)).reshape(-1))
 
 
+def _sender(key: str, record: bytes) -> str:
+    """Who publishes ``record`` on ``key``: the key's sender, else (events) the record's source."""
+    return records.SENDER_OF.get(key) or ("down" if records.decode(record).meta.get("source") == "controller"
+                                          else "up")
+
+
 def _quat(t: float) -> tuple[float, float, float, float]:
     a = 0.05 * np.sin(2.0 * t)  # small roll about the drogue axis, exactly unit norm
     return (float(np.cos(a / 2)), float(np.sin(a / 2)), 0.0, 0.0)
@@ -141,6 +147,11 @@ def make_traffic(duration_s: float = 1.0, *, key: SigningKey, n_links: int = 40,
     if poweroff:
         tr.payloads.append(("heartbeat/plant", plant.encode(Heartbeat(n_ms * 1_000_000, "plant", State.POWEROFF)),
                             n_ms * 1_000_000))
+    # every record tagged as the bench tags it (link.records, Authentication), with ``key``: the
+    # plant's as the up sender, the controller's (its records and events) as the down one
+    signers = {s: records.RecordSigner(key, s) for s in ("up", "down")}
+    tr.payloads = [(k, signers[_sender(k, p)].tag(k, p), t) if k.startswith("telemetry/") else (k, p, t)
+                   for k, p, t in tr.payloads]
     if mode == "realtime":
         stamped, delays = [], {}
         for i, (k, p, t) in enumerate(tr.payloads):
