@@ -11,7 +11,9 @@ import sys
 from link.signing import SigningKey
 from link.transport import free_tcp_endpoint
 
-MEET_TIMEOUT_S = 3.0
+#: long enough that each side's meeting overlaps the other's however slowly a busy machine starts
+#: them (the plant's set-up takes seconds more than the controller's); both wait it out
+MEET_TIMEOUT_S = 15.0
 
 
 def test_a_wrong_key_is_named_when_the_meeting_times_out(tmp_path):
