@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from drogue_hil.compiled import exact_overload
+
 from .fins.actuators import FinActuators
 from .stepping import MOTION_COLUMNS, advance_with_fins, plant_steps
 from .environment import ON_GUST, ON_GUST_DROGUE_ONLY, ON_HELD, sample_steady_fields
@@ -93,7 +95,7 @@ class Plant:
             advance_with_fins(self.y.copy(), self.t_ns, self.dt_ns, 0, self._quat_index, model, env, self.fin_coef,
                               make_work(model.n), actuators, self._stages.copy(), _NO_SAMPLING_NS,
                               self._motion)  # compile now
-            self._advance_with_fins = _exact_overload(
+            self._advance_with_fins = exact_overload(
                 advance_with_fins, (self.y, self.t_ns, self.dt_ns, 1, self._quat_index, model, env, self.fin_coef,
                                     self.work, actuators, self._stages, _NO_SAMPLING_NS, self._motion))
 
@@ -203,19 +205,3 @@ class Plant:
 
 # ``every_ns`` of a call that samples nothing on the way (no step ends at a multiple of it)
 _NO_SAMPLING_NS = 1 << 62
-
-
-def _exact_overload(dispatcher, args: tuple):
-    """``dispatcher``'s compiled entry point for exactly the numba types of ``args``, else ``dispatcher``.
-
-    The same machine code the dispatcher would run for these arguments, called without its
-    per-call type resolution, which for the plant's nested tuples of arrays costs ~10 us a call
-    (as much as three right-hand-side evaluations). Only for arguments whose types never change:
-    the plant's own arrays, mutated in place, and Python ints.
-    """
-    try:  # numba's dispatcher internals: any change there only costs the shortcut
-        overloads = dispatcher.overloads
-        cres = overloads.get(tuple(dispatcher.typeof_pyval(a) for a in args)) if overloads else None
-        return dispatcher if cres is None else cres.entry_point
-    except AttributeError:  # e.g. NUMBA_DISABLE_JIT: a plain function
-        return dispatcher

@@ -26,8 +26,8 @@ ALLOWED = {
 }
 
 #: the leaf modules every package may import: the one parameter mechanism (declaration, checking,
-#: listing), which itself imports nothing of the project's (test below)
-LEAVES = {"drogue_hil.schema"}
+#: listing) and the compiled-kernel entry point, which import nothing of the project's (test below)
+LEAVES = {"drogue_hil.schema", "drogue_hil.compiled"}
 
 #: edges that break ALLOWED on purpose: (importing module, imported module or package) -> why
 EXCEPTIONS = {

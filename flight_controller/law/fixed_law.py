@@ -17,6 +17,7 @@ from typing import Mapping
 
 import numpy as np
 
+from drogue_hil.compiled import exact_overload
 from flight_controller import allocation as alloc
 from flight_controller import fixedpoint as fp
 from flight_controller import measurements as sensor_driver
@@ -103,6 +104,15 @@ class FixedCore:
         self._watchdog = make_watchdog(gains, params.failsafe_timeout_s)
         self._mask_names: dict[int, tuple[str, ...]] = {}
         self.reset()
+        # the compiled tick for exactly these operands' types (all held for the core's life, written
+        # in place): called without the dispatcher's per-call type resolution of the named tuples
+        scratch = kernel.LawState(*(a.copy() for a in self.state))
+        wd = self._watchdog_arrays
+        args = (0, kernel.Samples(*(a.copy() for a in self.samples)),
+                wd._replace(newest_valid=wd.newest_valid.copy(), last_used=wd.last_used.copy(),
+                            holdoff=wd.holdoff.copy()), scratch, self._gains)
+        kernel.step(*args)  # compiled, or loaded from the cache, now
+        self._step_kernel = exact_overload(kernel.step, args)
 
     def reset(self) -> None:
         """Start-up state: estimate at trim, command at trim, no samples seen (FAILSAFE)."""
@@ -179,8 +189,8 @@ class FixedCore:
 
     def run(self, now: int) -> RawCommand:
         """The compiled tick on :attr:`samples` (see :func:`flight_controller.law.kernel.step`)."""
-        x, u, mode, used, stale, rejected = kernel.step(now, self.samples, self._watchdog_arrays, self.state,
-                                                        self._gains)
+        x, u, mode, used, stale, rejected = self._step_kernel(now, self.samples, self._watchdog_arrays, self.state,
+                                                              self._gains)
         return RawCommand(now, u, _MODES[mode], x, self._names_in(used), self._names_in(stale),
                           self._names_in(rejected))
 
