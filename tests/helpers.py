@@ -27,3 +27,25 @@ def chain(n=20, length=10.0, rho_l=1.0, drogue_mass=0.0, drag=False, bending=Fal
     )
     args.update(kw)
     return build_model(**args)
+
+
+def start_by_hand(children: dict, tmp_path, common: list[str], env: dict, plant_ep: str,
+                  controller_connect: list[str]) -> None:
+    """Plant and controller started as two terminals would (``drogue-hil plant`` listening on
+    ``plant_ep``, ``drogue-hil controller`` connecting to each of ``controller_connect``), with
+    their reports and logs in ``tmp_path``, as launcher children (``drogue_hil.launcher.Child``)
+    put into ``children`` before each starts, so the caller can summarise them as the launcher
+    does, wait for them and kill whatever is left even if a start fails."""
+    import subprocess
+    import sys
+
+    from drogue_hil.launcher import Child
+
+    cli = [sys.executable, "-m", "drogue_hil.cli"]
+    argv = {"plant": ["plant", *common, "--zenoh-listen", plant_ep],
+            "controller": ["controller", *common, *(a for ep in controller_connect for a in ("--zenoh-connect", ep))]}
+    for name, args in argv.items():
+        c = children[name] = Child(name, [], tmp_path / f"{name}.json", tmp_path / f"{name}.log")
+        with open(c.log, "w") as log:
+            c.proc = subprocess.Popen(cli + args + ["--report", str(c.report)], stdout=subprocess.DEVNULL,
+                                      stderr=log, env=env)

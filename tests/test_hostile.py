@@ -29,6 +29,7 @@ import threading
 import time
 
 import pytest
+from helpers import start_by_hand
 
 pytestmark = pytest.mark.realtime
 
@@ -179,7 +180,7 @@ def test_a_hostile_peer_the_controller_connects_to_changes_nothing_and_is_counte
     to the intruder's endpoint too (a hostile peer on its network): every forged or replayed plant
     frame that reached the controller (sensor keys, the plant's heartbeat) is counted there."""
     from drogue_hil.config import load_config, resolve_scenario_path
-    from drogue_hil.launcher import Child, Launcher, RunOptions
+    from drogue_hil.launcher import Launcher, RunOptions
     from link.keys import Keys
     from link.signing import SigningKey
     from link.transport import free_tcp_endpoint
@@ -188,21 +189,12 @@ def test_a_hostile_peer_the_controller_connects_to_changes_nothing_and_is_counte
     keys, secret = Keys("drogue/hostile-peer"), SigningKey.generate()
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", DROGUE_HIL_SIGNING_KEY=secret.hex())
     common = ["wake", "--mode", "realtime", "--duration", str(DURATION_S), "--prefix", keys.prefix, "--json"]
-    cli = [sys.executable, "-m", "drogue_hil.cli"]
-    children = {n: Child(n, [], tmp_path / f"{n}.json", tmp_path / f"{n}.log") for n in ("plant", "controller")}
+    children = {}
     intruder = Intruder(plant_ep, [intruder_ep])
     intruder.start()
     t0 = time.monotonic()
     try:
-        with open(children["plant"].log, "w") as log:
-            children["plant"].proc = subprocess.Popen(
-                cli + ["plant", *common, "--zenoh-listen", plant_ep, "--report", str(children["plant"].report)],
-                stdout=subprocess.DEVNULL, stderr=log, env=env)
-        with open(children["controller"].log, "w") as log:
-            children["controller"].proc = subprocess.Popen(
-                cli + ["controller", *common, "--zenoh-connect", plant_ep, "--zenoh-connect", intruder_ep,
-                       "--report", str(children["controller"].report)],
-                stdout=subprocess.DEVNULL, stderr=log, env=env)
+        start_by_hand(children, tmp_path, common, env, plant_ep, [plant_ep, intruder_ep])
         for c in children.values():
             assert c.proc.wait(RUN_TIMEOUT_S) == 0, c.log_tail(20)
     finally:

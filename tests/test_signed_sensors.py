@@ -10,12 +10,11 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
-import sys
 import threading
 import time
 
 import pytest
+from helpers import start_by_hand
 from pymavlink.dialects.v20 import common as mav
 
 from link.messages import LINK_IDS, Decoder, Encoder, Stream, quantize
@@ -145,7 +144,7 @@ def test_forged_gps_and_poweroff_are_dropped_and_the_run_is_unchanged(tmp_path):
     publishing before the controller arrives; the summary is the launcher's, from their reports."""
     from drogue_hil.commands._process_args import DEFAULT_PROFILE
     from drogue_hil.config import load_config, resolve_scenario_path
-    from drogue_hil.launcher import Child, Launcher, RunOptions
+    from drogue_hil.launcher import Launcher, RunOptions
     from drogue_hil.simulation import simulate
     from link.keys import Keys
     from link.transport import Publisher, free_tcp_endpoint, open_session, wait_for_peer
@@ -155,7 +154,6 @@ def test_forged_gps_and_poweroff_are_dropped_and_the_run_is_unchanged(tmp_path):
     wrong_key = SigningKey.generate().for_run(keys.prefix)  # a run of another secret on this prefix
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", DROGUE_HIL_SIGNING_KEY=secret.hex())
     common = ["combined", "--mode", "lockstep", "--duration", "1.0", "--prefix", keys.prefix, "--json"]
-    cli = [sys.executable, "-m", "drogue_hil.cli"]
     stop, started = threading.Event(), threading.Event()
     sent = {"gps": 0, "heartbeat": 0}
     failed: list[str] = []
@@ -187,18 +185,10 @@ def test_forged_gps_and_poweroff_are_dropped_and_the_run_is_unchanged(tmp_path):
 
     th = threading.Thread(target=intrude, daemon=True)
     th.start()
-    children = {n: Child(n, [], tmp_path / f"{n}.json", tmp_path / f"{n}.log") for n in ("plant", "controller")}
+    children = {}
     t0 = time.monotonic()
     try:
-        with open(children["plant"].log, "w") as log:
-            children["plant"].proc = subprocess.Popen(
-                cli + ["plant", *common, "--zenoh-listen", plant_ep, "--report", str(children["plant"].report)],
-                stdout=subprocess.DEVNULL, stderr=log, env=env)
-        with open(children["controller"].log, "w") as log:
-            children["controller"].proc = subprocess.Popen(
-                cli + ["controller", *common, "--zenoh-connect", plant_ep, "--zenoh-connect", intruder_ep,
-                       "--report", str(children["controller"].report)],
-                stdout=subprocess.DEVNULL, stderr=log, env=env)
+        start_by_hand(children, tmp_path, common, env, plant_ep, [plant_ep, intruder_ep])
         assert started.wait(120), "the intruder never reached the controller"
         for c in children.values():
             assert c.proc.wait(RUN_TIMEOUT_S) == 0, c.log_tail(20)
