@@ -31,9 +31,9 @@ DURATION_S = 5.0
 T0_S, WINDOW_S = 1.0, 2.5  # every fault: [1.0, 3.5) s
 T1_S = T0_S + WINDOW_S
 GROWTH = 3.0  # latency_sweep's default instability threshold
-#: smallest delay margin of the paper design's full-plant check (README, Controller: f_y 58 ms, f_z 70 ms);
+#: smallest delay margin of the paper design's full-plant check (README, Controller: f_y 62 ms, f_z 68 ms);
 #: the gains file does not carry its margins
-DELAY_MARGIN_S = 0.058
+DELAY_MARGIN_S = 0.062
 
 
 def config(*overrides):
@@ -275,7 +275,7 @@ def test_a_gyro_noise_burst_beyond_the_bound_does_not_throw_the_drogue_out(run, 
 def test_a_stuck_forward_ring_degrades_the_hold_but_the_loop_stays_stable(run, base):
     """The forward ring holds its angle at the fault's start; the aft ring alone cannot make every small
     force (with one ring fixed the reachable forces are a circle through the trim force), so the drogue
-    drifts off, but a bounded input on a stable passive drogue stays bounded: within the capture radius,
+    is held less well, but a bounded input on a stable passive drogue stays bounded: within the capture radius,
     and back once the ring is free (the law never stopped commanding: no fail-safe notices). The law keeps
     commanding the stuck ring away from trim, so the latency sweep's fin-activity test does not apply."""
     r = run(*faults("fin_stuck", fin_stuck_ring="forward"))
@@ -286,7 +286,7 @@ def test_a_stuck_forward_ring_degrades_the_hold_but_the_loop_stays_stable(run, b
     assert np.max(np.abs(_wrap(r.cmd[w, 0] - held[0]))) > math.radians(2.0)  # commanded elsewhere
     assert np.ptp(np.unwrap(base.fin[w, 0])) > math.radians(2.0)  # and the free ring does move
     assert_no_failsafe(r, base)
-    assert r.radial[w].max() > 1.5 * base.radial[w].max()  # 61 mm against 20 mm
+    assert r.radial[w].max() > 1.1 * base.radial[w].max()  # 22 mm against 18 mm (shipped paper gains)
     assert r.radial.max() < config().scenario.capture_radius_m
     tail = r.t >= DURATION_S - 0.5  # 1 s after the ring is free
     assert r.radial[tail].max() < 0.5 * r.radial[w].max()
@@ -299,7 +299,7 @@ SLOW_FACTOR = 0.25
 def test_a_slowed_ring_within_the_delay_margin_keeps_the_hold(run, base):
     """The forward ring at a quarter of its slew limit (100 deg/s): the law asks for faster, so the ring
     lags; the lag is at most (largest command error) / (slowed slew rate), which stays below the design's
-    58 ms delay margin, so the loop must stay stable and hold as well as the baseline (within 1.5x)."""
+    62 ms delay margin, so the loop must stay stable and hold as well as the baseline (within 1.5x)."""
     cfg = config()
     slow_rate = SLOW_FACTOR * math.radians(cfg.fins.servo_rate_max_deg_s)  # rad/s
     dt = 1.0 / cfg.scenario.record_rate_hz

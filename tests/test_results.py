@@ -80,8 +80,8 @@ def paper_combined():
 
 
 def test_paper_profile_force_design_takes_most_of_the_combined_disturbances(paper_combined):
-    """README (20 seeds): median suppression 70 % (p10-p90 60-74 %), controlled peak 0.215 m
-    (the exact allocation gave 60 %, seeds 1-5 53-64 %)."""
+    """README (20 seeds): median suppression 76 % (p10-p90 63-80 %), controlled peak 0.175 m; the
+    bounds below are the line-tracking design's floor (the exact allocation gave 60 %)."""
     on, off = paper_combined
     s = sorted(suppression(a, b) for a, b in zip(on, off))
     assert s[len(s) // 2] > 0.62
@@ -91,18 +91,18 @@ def test_paper_profile_force_design_takes_most_of_the_combined_disturbances(pape
 
 
 def test_paper_profile_force_design_holds_the_bow_wave_and_the_wake():
-    """README: bow wave 70 % (0.17 m, inside Rc); wake held within 18 mm (median of 20 seeds) on
+    """README: bow wave 74 % (0.146 m, inside Rc); wake held within 17 mm (median of 20 seeds) on
     noisy sensors."""
     bow = load_config(CONFIG_DIR / "scenarios" / "bow_wave.toml", profile="paper")
     on, off = simulate(bow, control=True), simulate(bow, control=False)
     assert suppression(on, off) > 0.68
     assert on["within_capture_radius"] and not off["within_capture_radius"]
     wake = load_config(CONFIG_DIR / "scenarios" / "wake.toml", profile="paper")
-    assert simulate(wake, control=True)["peak_deviation_m"]["radial"] < 0.03
+    assert simulate(wake, control=True)["peak_deviation_m"]["radial"] < 0.02  # the issue's wake hold; seed 1: 18 mm
 
 
-@pytest.mark.xfail(strict=True, reason="paper profile, force design at fins.force_scale = 1: median 75 % on combined, "
-                                       "controlled peak 0.177 m (README); k = 1.25-1.3 reaches 80 % but not 0.1 m with this "
+@pytest.mark.xfail(strict=True, reason="paper profile, force design at fins.force_scale = 1: median 76 % on combined, "
+                                       "controlled peak 0.175 m (README); k = 1.25-1.3 reaches 80 % but not 0.1 m with this "
                                        "design (README, authority map)")
 def test_paper_goal_in_the_paper_profile(paper_combined):
     on, off = paper_combined
