@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -36,6 +37,9 @@ from telemetry.metrics import deviation_metrics, trajectory_digest
 
 from .assembly import RunSetup
 from .config import Config
+
+if TYPE_CHECKING:
+    from .fused_tick import FusedSensors
 
 
 @dataclass
@@ -161,11 +165,32 @@ class PlantSide:
         self._last_valid_ns = 0
         self._failsafe_ns = 0
         self.series = Series()
+        self._p_drogue = StateLayout(s.model.n).drogue_position
+        self._fused: FusedSensors | None = None  #: the sensors latching in process (latch_sensors)
+        self._delivered: list[FinCommand] = []  # commands due now, with the sensors latching
         self.max_drift = self.plant.link_length_error()  # also loads the compiled kernel now
         self.sensors.warm(SensorTruth.borrowed(*self.plant.drogue_motion(), self._g_mps2))
         self._record()
         if telemetry:  # encode the first record now: loads the compiled helpers before any loop runs
             self._encode_snapshot(self._snapshots.pop())
+
+    def latch_sensors(self, latch) -> bool:
+        """Let the sensors latch their samples, as the link would deliver them, straight into the
+        controller's ``latch`` (:class:`flight_controller.measurements.ArrayLatch`), one compiled
+        call per plant stop (:class:`drogue_hil.fused_tick.FusedSensors`); True if they do.
+
+        Only where no one needs the samples themselves: identity links both ways, no injected
+        fault, nothing advanced yet, and stamps within the wire's 32-bit millisecond fields. From
+        then on :meth:`advance_to` returns no samples and a command pushed at or before the
+        plant's time is applied at once (an identity link delivers it at the next step).
+        """
+        from .fused_tick import FusedSensors
+
+        if (self.faults is not None or not self.up.profile.is_identity or not self.down.profile.is_identity
+                or self.plant.t_ns != 0 or self.end_ns // 1_000_000 >= 1 << 32 or self._fused is not None):
+            return False
+        self._fused = FusedSensors(self.sensors, latch, self.stop_ns, self.plant.drogue_motion(), self._g_mps2)
+        return True
 
     # inputs ------------------------------------------------------------------------------------
     @property
@@ -180,6 +205,9 @@ class PlantSide:
         t = cmd.t_ns if t_ns is None else t_ns
         if self.faults is not None and self.faults.silent(t):
             self.paused_commands += 1
+            return
+        if self._fused is not None and t <= self.plant.t_ns and not len(self.down):
+            self._delivered.append(cmd)  # the identity link's delivery: due at the next step
             return
         self.down.push(t, cmd)
 
@@ -223,6 +251,9 @@ class PlantSide:
         plant, dt = self.plant, self.dt_ns
         if t_end_ns % dt:
             raise ValueError(f"advance_to({t_end_ns}): not a multiple of the step {dt} ns")
+        if self._fused is not None:
+            self._advance_latched(t_end_ns)
+            return []
         # locals: this loop runs every tick of every run
         down, up, sensors, chunk_ns, stop_ns, record_ns, g = (self.down, self.up, self.sensors, self.chunk_ns,
                                                               self.stop_ns, self.record_ns, self._g_mps2)
@@ -265,6 +296,46 @@ class PlantSide:
             self.apply_command(cmd)
         return up.pop_due(plant.t_ns)
 
+    def _advance_latched(self, t_end_ns: int) -> None:
+        """:meth:`advance_to` with the sensors latching (:meth:`latch_sensors`): the same stops,
+        without faults or link impairments to look after."""
+        plant, dt, chunk_ns, stop_ns, down, sense = (self.plant, self.dt_ns, self.chunk_ns, self.stop_ns, self.down,
+                                                     self._fused)
+        delivered = self._delivered
+        while plant.t_ns < t_end_ns:
+            if delivered:
+                self._apply_delivered()
+            if len(down):
+                for cmd in down.pop_due(plant.t_ns):
+                    self.apply_command(cmd)
+            self._watchdog()
+            t = plant.t_ns
+            nxt = min((t // stop_ns + 1) * stop_ns, t_end_ns)
+            due = down.next_due_ns() if len(down) else None
+            if due is not None and t < due < nxt:
+                nxt = -(-due // dt) * dt
+            if not self.failsafe:
+                fire = ((self._last_valid_ns + self.command_timeout_ns) // chunk_ns + 1) * chunk_ns
+                if t < fire < nxt:
+                    nxt = fire
+            motion = plant.advance_sampled((nxt - t) // dt, chunk_ns)
+            now = plant.t_ns
+            sense((t // chunk_ns + 1) * chunk_ns, chunk_ns, motion, now)
+            if now % self.record_ns == 0:
+                self._record()
+            if now % 1_000_000_000 == 0:
+                self.max_drift = max(self.max_drift, plant.link_length_error())
+        if delivered:
+            self._apply_delivered()
+        if len(down):
+            for cmd in down.pop_due(plant.t_ns):
+                self.apply_command(cmd)
+
+    def _apply_delivered(self) -> None:
+        for cmd in self._delivered:
+            self.apply_command(cmd)
+        self._delivered.clear()
+
     def _fault_edge(self) -> None:
         """Faults starting or ending now: servo parameters for the steps from now on, events."""
         now, plan = self.plant.t_ns, self.faults
@@ -295,8 +366,8 @@ class PlantSide:
                                  f"({self.failsafe_policy})"))
 
     def _record(self) -> None:
-        plant, n = self.plant, self.setup.model.n
-        p = plant.y[StateLayout(n).drogue_position].copy()
+        plant = self.plant
+        p = plant.y[self._p_drogue].copy()
         se = self.series
         se.t_s.append(plant.t_ns * 1e-9)
         se.p_D_T.append(p)

@@ -119,6 +119,9 @@ def simulate(cfg: Config, *, control: bool = True, seed: int | None = None, dura
                   prepared=prepared)
     ps = PlantSide(cfg, s, up=up or NONE, down=down or NONE)
     cs = ControllerSide(law if control else None, gains.u_trim_rad)
+    # where no link impairment or fault needs the sample objects, the sensors measure, quantize
+    # and latch in one compiled call per plant stop (drogue_hil.fused_tick)
+    ps.latch_sensors(cs.use_array_latch())
     cs.warm_up()  # load the compiled law now, not inside the first timed tick
     controller_s = 0.0
     advance_to, offer, tick, push_command, clock = ps.advance_to, cs.offer, cs.tick, ps.push_command, time.perf_counter

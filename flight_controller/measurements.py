@@ -16,7 +16,8 @@ import numpy as np
 from link.messages import MAX_AHEAD_NS
 from link.samples import AttitudeSample, DgpsSample, ImuSample
 
-__all__ = ["MAX_AHEAD_NS", "MeasurementLatch", "euler_pitch_yaw", "quantize_groups"]
+__all__ = ["LATCH_GROUPS", "MAX_AHEAD_NS", "ArrayLatch", "MeasurementLatch", "euler_pitch_yaw", "quantize_groups",
+           "stage_latch"]
 
 
 def euler_pitch_yaw(q) -> tuple[float, float]:
@@ -109,3 +110,108 @@ def quantize_groups(y, rows, ok, scale, raw_lo, raw_hi, out):
             elif frac <= -0.5:
                 whole -= 1
             out[i] = whole
+
+
+# ----------------------------------------------------------------------------- array latch
+
+#: The slots of an :class:`ArrayLatch`, in order; each group's vector has two values.
+LATCH_GROUPS = ("dgps", "att", "imu")
+
+
+class ArrayLatch:
+    """:class:`MeasurementLatch` held in arrays, for a producer that writes them directly.
+
+    The in-process run's compiled sensor tick (:mod:`drogue_hil.fused_tick`) latches the samples it
+    measures here without building sample objects; the controller side reads the arrays, and
+    :meth:`add` latches a sample object as :meth:`MeasurementLatch.add` does. Group
+    ``LATCH_GROUPS[g]`` has a sample when ``present[g]``: its stamp ``stamps[g]`` (ns) and its
+    vector ``y[2 g: 2 g + 2]`` (the values :class:`MeasurementLatch` keeps for it). ``clock[0]``
+    is the controller's time (``now_ns``, its last tick), ``clock[1]`` the count of samples
+    dropped as stamped more than :data:`link.messages.MAX_AHEAD_NS` after it
+    (``rejected_future``).
+    """
+
+    def __init__(self):
+        self.present = np.zeros(len(LATCH_GROUPS), np.bool_)
+        self.stamps = np.zeros(len(LATCH_GROUPS), np.int64)
+        self.y = np.zeros(2 * len(LATCH_GROUPS), np.float64)
+        self.clock = np.zeros(2, np.int64)
+
+    @property
+    def now_ns(self) -> int:
+        return int(self.clock[0])
+
+    @now_ns.setter
+    def now_ns(self, value: int) -> None:
+        self.clock[0] = value
+
+    @property
+    def rejected_future(self) -> int:
+        return int(self.clock[1])
+
+    @property
+    def latest(self) -> dict[str, tuple[int, tuple[float, ...]]]:
+        """The groups that have a sample, as :attr:`MeasurementLatch.latest` holds them."""
+        stamps, y = self.stamps.tolist(), self.y.tolist()
+        return {name: (stamps[g], (y[2 * g], y[2 * g + 1]))
+                for g, name in enumerate(LATCH_GROUPS) if self.present[g]}
+
+    def add(self, sample) -> None:
+        """Latch one sample as :meth:`MeasurementLatch.add` does (other sample types are ignored)."""
+        if sample.t_ns > int(self.clock[0]) + MAX_AHEAD_NS:
+            self.clock[1] += 1
+            return
+        kind = type(sample)
+        if kind is ImuSample:
+            self._put(2, sample.t_ns, sample.omega_D[2], sample.omega_D[1])
+        elif kind is AttitudeSample:
+            self._put(1, sample.t_ns, *euler_pitch_yaw(sample.q_TD))
+        elif kind is DgpsSample:
+            self._put(0, sample.t_ns, sample.p_TD_T[1], sample.p_TD_T[2])
+
+    def _put(self, g: int, t_ns: int, a: float, b: float) -> None:
+        if not self.present[g] or t_ns >= self.stamps[g]:
+            self.present[g] = True
+            self.stamps[g] = t_ns
+            self.y[2 * g], self.y[2 * g + 1] = a, b
+
+    def stamp_of(self, group: str) -> int:
+        """The stamp of ``group``'s newest sample (ns)."""
+        return int(self.stamps[LATCH_GROUPS.index(group)])
+
+    def snapshot(self) -> dict[str, tuple[int, tuple[float, ...]]]:
+        return self.latest
+
+
+@numba.njit(cache=True)
+def stage_latch(now, present_l, stamps_l, y_l, slot, present, ok, stamps, y, never_ns):
+    """An :class:`ArrayLatch`'s groups into the fixed-point law's input buffers, as
+    :meth:`flight_controller.law.FixedLaw.step` stages the measurement mapping the latch's
+    snapshot would give it: every group's vector has two values and an integer stamp.
+
+    Parameters
+    ----------
+    now : int
+        The tick (ns), checked by the law's watchdog.
+    present_l, stamps_l, y_l : ndarray
+        The latch (:class:`ArrayLatch`).
+    slot : ndarray of int64, shape (G,)
+        The latch slot of each of the law's groups (-1: none, the group never has a sample).
+    present, ok, stamps : ndarray, shape (G,)
+        The law's per-group flags and kernel stamps (:func:`flight_controller.watchdog.kernel_stamp`
+        of each sample's stamp, with ``never_ns`` its :data:`~flight_controller.watchdog.NEVER_NS`);
+        a group without a sample keeps its ``ok`` and ``stamps``.
+    y : ndarray of float64, shape (2 G,)
+        The law's float sample buffer: group ``g`` in ``y[2 g: 2 g + 2]``.
+    """
+    for g in range(slot.shape[0]):
+        j = slot[g]
+        if j < 0 or not present_l[j]:
+            present[g] = False
+            continue
+        present[g] = True
+        y[2 * g] = y_l[2 * j]
+        y[2 * g + 1] = y_l[2 * j + 1]
+        ok[g] = True
+        s = stamps_l[j]
+        stamps[g] = now + 1 if s > now else (s if s > never_ns else never_ns)

@@ -12,11 +12,13 @@ from collections.abc import Iterable
 
 import numpy as np
 
+from drogue_hil.compiled import exact_overload
 from link.samples import FinCommand, FinMode, Sample, from_normal
 
 from .law import Command
-from .measurements import MeasurementLatch
-from .watchdog import Mode
+from .law.common import fast_command
+from .measurements import LATCH_GROUPS, ArrayLatch, MeasurementLatch, quantize_groups, stage_latch
+from .watchdog import NEVER_NS, Mode
 
 _TWO_PI = 2.0 * math.pi
 _MODE_NAMES = {m: m.name for m in Mode}  # a dict lookup is cheaper than the enum's name property
@@ -70,6 +72,17 @@ class ControllerSide:
         self._last_mode: Mode | None = None
         self.rejected_samples: dict[str, int] = {}
         self._last_rejected_ns: dict[str, int] = {}
+        self._fixed_tick: FixedLatchTick | None = None
+
+    def use_array_latch(self) -> ArrayLatch:
+        """Replace the latch by an :class:`~flight_controller.measurements.ArrayLatch` (empty, the
+        side not yet ticked) and return it, for a producer that writes it directly; the ticks
+        then read it, the fixed-point law through :class:`FixedLatchTick`."""
+        if self.mode_ticks or self.latch.latest:
+            raise RuntimeError("use_array_latch: the controller side has already run")
+        self.latch = ArrayLatch()
+        self._fixed_tick = FixedLatchTick.for_law(self.law, self.latch)
+        return self.latch
 
     def warm_up(self) -> None:
         """Run the law once on no data and reset it: a fresh process loads the compiled law now,
@@ -98,11 +111,13 @@ class ControllerSide:
         if self.law is None:
             self._count("PASSIVE")
             return self._command(now_ns, *self._trim_wire_rad, FinMode.PASSIVE)
-        measurements = self.latch.snapshot()
-        c = self.law.step(now_ns, measurements)
+        if self._fixed_tick is not None:
+            c = self._fixed_tick(now_ns)
+        else:
+            c = self.law.step(now_ns, self.latch.snapshot())
         self.last = c
         if c.rejected:
-            self._count_rejected(c.rejected, measurements)
+            self._count_rejected(c.rejected)
         law_mode = c.mode
         self._count(_MODE_NAMES[law_mode])
         if law_mode is Mode.FAILSAFE and self._last_mode is not Mode.FAILSAFE and self._last_mode is not None:
@@ -121,12 +136,63 @@ class ControllerSide:
                                lockstep=self.lockstep)
         return FinCommand(now_ns, fwd_rad, aft_rad, mode, self.lockstep)  # converts, or says what is wrong
 
-    def _count_rejected(self, groups: tuple[str, ...], measurements) -> None:
+    def _count_rejected(self, groups: tuple[str, ...]) -> None:
+        latest = self.latch.latest  # the snapshot the law was given: nothing was offered since
         for g in groups:
-            stamp = measurements[g][0]
+            stamp = latest[g][0]
             if self._last_rejected_ns.get(g) != stamp:
                 self._last_rejected_ns[g] = stamp
                 self.rejected_samples[g] = self.rejected_samples.get(g, 0) + 1
 
     def _count(self, mode: str) -> None:
         self.mode_ticks[mode] = self.mode_ticks.get(mode, 0) + 1
+
+
+class FixedLatchTick:
+    """:meth:`flight_controller.law.FixedLaw.step` on the samples of an
+    :class:`~flight_controller.measurements.ArrayLatch`, without the measurement mapping: the same
+    command, estimate and verdicts as ``law.step(now_ns, latch.snapshot())``.
+
+    The latch's groups go straight into the law's sensor-driver buffers
+    (:func:`~flight_controller.measurements.stage_latch`), then the law's quantizing ingest and its
+    core's compiled tick run as in ``FixedLaw.step``. Built by :meth:`for_law` only for a law whose
+    groups are latch groups of two values each (what the snapshot offers it); any other law ticks
+    through ``law.step``.
+    """
+
+    def __init__(self, law, latch: ArrayLatch):
+        core = self.core = law.core
+        self.law, self.latch = law, latch
+        self.present, self.ok, self.stamps, self.y_raw = core.samples
+        slot = np.array([LATCH_GROUPS.index(n) if n in LATCH_GROUPS else -1 for n in core.names], np.int64)
+        stage_args = (0, latch.present, latch.stamps, latch.y, slot, self.present, self.ok, self.stamps, law._y,
+                      NEVER_NS)
+        ingest_args = (law._y, law._rows, self.ok, law._scale, law._raw_lo, law._raw_hi, self.y_raw)
+        # compiled now, on scratch buffers (changes nothing); then called through their exact entry points
+        stage_latch(*stage_args[:5], self.present.copy(), self.ok.copy(), self.stamps.copy(), law._y.copy(), NEVER_NS)
+        quantize_groups(law._y.copy(), law._rows, self.ok.copy(), law._scale, law._raw_lo, law._raw_hi,
+                        self.y_raw.copy())
+        self._stage = exact_overload(stage_latch, stage_args)
+        self._ingest = exact_overload(quantize_groups, ingest_args)
+        self._stage_args, self._ingest_args = stage_args[1:], ingest_args
+
+    @classmethod
+    def for_law(cls, law, latch: ArrayLatch) -> FixedLatchTick | None:
+        """The tick of ``law`` on ``latch``, or None where ``law.step`` must run (another law, a
+        group the latch does not hold, or one whose vector is not two values)."""
+        from .law import FixedLaw
+
+        if type(law) is not FixedLaw or not set(LATCH_GROUPS) <= set(law.core.names):
+            return None
+        if any(shape != (2,) for shape in law.core._shapes):
+            return None
+        return cls(law, latch)
+
+    def __call__(self, now_ns: int) -> Command:
+        core, law = self.core, self.law
+        now = core.begin_tick(now_ns)
+        self._stage(now, *self._stage_args)
+        self._ingest(*self._ingest_args)
+        rc = core.run(now)
+        return fast_command(t_ns=now, u_rad=rc.u_bam * law._rad_per_bam_v, u_bam=rc.u_bam, mode=rc.mode,
+                            x_hat=rc.x_raw * law._x_lsb_v, used=rc.used, stale=rc.stale, rejected=rc.rejected)
