@@ -16,7 +16,6 @@ from drogue_hil.compiled import exact_overload
 from link.samples import FinCommand, FinMode, Sample, from_normal
 
 from .law import Command
-from .law.common import fast_command
 from .measurements import LATCH_GROUPS, ArrayLatch, MeasurementLatch, quantize_groups, stage_latch
 from .watchdog import NEVER_NS, Mode
 
@@ -111,20 +110,26 @@ class ControllerSide:
         if self.law is None:
             self._count("PASSIVE")
             return self._command(now_ns, *self._trim_wire_rad, FinMode.PASSIVE)
-        if self._fixed_tick is not None:
-            c = self._fixed_tick(now_ns)
+        fixed_tick = self._fixed_tick
+        if fixed_tick is not None:
+            c = fixed_tick(now_ns)
+            u = c.u_rad_list
         else:
             c = self.law.step(now_ns, self.latch.snapshot())
+            u = c.u_rad.tolist()  # Python floats in one call (the same values as float(c.u_rad[i]))
         self.last = c
         if c.rejected:
             self._count_rejected(c.rejected)
         law_mode = c.mode
-        self._count(_MODE_NAMES[law_mode])
-        if law_mode is Mode.FAILSAFE and self._last_mode is not Mode.FAILSAFE and self._last_mode is not None:
-            self.failsafe_entries += 1
+        name, ticks = _MODE_NAMES[law_mode], self.mode_ticks
+        ticks[name] = ticks.get(name, 0) + 1
+        if law_mode is Mode.FAILSAFE:
+            if self._last_mode is not Mode.FAILSAFE and self._last_mode is not None:
+                self.failsafe_entries += 1
+            mode = FinMode.FAILSAFE
+        else:
+            mode = FinMode.ACTIVE
         self._last_mode = law_mode
-        mode = FinMode.FAILSAFE if law_mode is Mode.FAILSAFE else FinMode.ACTIVE
-        u = c.u_rad.tolist()  # Python floats in one call (the same values as float(c.u_rad[i]))
         return self._command(now_ns, wrap_pi(u[0]), wrap_pi(u[1]), mode)
 
     def _command(self, now_ns, fwd_rad: float, aft_rad: float, mode: FinMode) -> FinCommand:
@@ -157,7 +162,7 @@ class FixedLatchTick:
     (:func:`~flight_controller.measurements.stage_latch`), then the law's quantizing ingest and its
     core's compiled tick run as in ``FixedLaw.step``. Built by :meth:`for_law` only for a law whose
     groups are latch groups of two values each (what the snapshot offers it); any other law ticks
-    through ``law.step``.
+    through ``law.step``. Two fin angles, one binary-angle step for both.
     """
 
     def __init__(self, law, latch: ArrayLatch):
@@ -175,6 +180,7 @@ class FixedLatchTick:
         self._stage = exact_overload(stage_latch, stage_args)
         self._ingest = exact_overload(quantize_groups, ingest_args)
         self._stage_args, self._ingest_args = stage_args[1:], ingest_args
+        self._rad_per_bam = float(law._rad_per_bam_v[0])
 
     @classmethod
     def for_law(cls, law, latch: ArrayLatch) -> FixedLatchTick | None:
@@ -184,15 +190,39 @@ class FixedLatchTick:
 
         if type(law) is not FixedLaw or not set(LATCH_GROUPS) <= set(law.core.names):
             return None
-        if any(shape != (2,) for shape in law.core._shapes):
+        k = law._rad_per_bam_v
+        if any(shape != (2,) for shape in law.core._shapes) or k.shape != (2,) or k[0] != k[1]:
             return None
         return cls(law, latch)
 
-    def __call__(self, now_ns: int) -> Command:
-        core, law = self.core, self.law
+    def __call__(self, now_ns: int) -> LatchedCommand:
+        core = self.core
         now = core.begin_tick(now_ns)
         self._stage(now, *self._stage_args)
         self._ingest(*self._ingest_args)
         rc = core.run(now)
-        return fast_command(t_ns=now, u_rad=rc.u_bam * law._rad_per_bam_v, u_bam=rc.u_bam, mode=rc.mode,
-                            x_hat=rc.x_raw * law._x_lsb_v, used=rc.used, stale=rc.stale, rejected=rc.rejected)
+        k = self._rad_per_bam
+        b0, b1 = rc.u_bam.tolist()
+        command = object.__new__(LatchedCommand)  # frozen: its fields written as fast_command does
+        command.__dict__.update(t_ns=now, u_bam=rc.u_bam, mode=rc.mode, used=rc.used, stale=rc.stale,
+                                rejected=rc.rejected, u_rad_list=[b0 * k, b1 * k], x_raw=rc.x_raw, law=self.law)
+        return command
+
+
+class LatchedCommand(Command):
+    """The :class:`~flight_controller.law.Command` of a :class:`FixedLatchTick`: ``u_rad`` and
+    ``x_hat`` are built when first read (the telemetry reads them, the in-process run does not),
+    with the values ``FixedLaw.step`` gives them: ``u_bam`` and ``x_raw`` times the law's binary-angle
+    and state steps. ``u_rad_list``: ``u_rad`` as Python floats.
+    """
+
+    def __getattr__(self, name: str):  # only for attributes not in the instance dict
+        d = self.__dict__
+        if name == "u_rad":
+            value = d["u_bam"] * d["law"]._rad_per_bam_v
+        elif name == "x_hat":
+            value = d["x_raw"] * d["law"]._x_lsb_v
+        else:
+            raise AttributeError(name)
+        d[name] = value
+        return value

@@ -486,6 +486,8 @@ _ATTITUDE_STRUCT = mav.MAVLink_attitude_quaternion_message.unpacker
 _FINS_STRUCT = mav.MAVLink_hil_actuator_controls_message.unpacker
 _TRUTH_STRUCT = mav.MAVLink_hil_state_quaternion_message.unpacker
 _ZEROS_F32 = (0.0,) * 14
+_F32_PAIR = struct.Struct("<2f")
+_U64_END = 1 << 64
 
 
 #: A sample from field values already in its normal form (int ``t_ns``, tuples of Python floats,
@@ -522,12 +524,22 @@ def _quantize_dgps(s: DgpsSample) -> DgpsSample:
 
 
 def _quantize_fins(s: FinCommand) -> FinCommand:
+    fwd, aft, usec = s.delta_fwd_rad, s.delta_aft_rad, s.t_ns // 1000
+    if not (abs(fwd) <= math.pi and abs(aft) <= math.pi and 0 <= usec < _U64_END and s.mode in FIN_MODE_FLAGS):
+        return _quantize_fins_checked(s)  # raises what the wire raises, or packs it all
+    # the two angles through the message's float32 fields: the same rounding as its whole struct;
+    # |float32(delta)| <= float32(pi) follows from |delta| <= pi (rounding is monotonic); the time,
+    # mode and flags fit their fields and come back as sent
+    fwd, aft = _F32_PAIR.unpack(_F32_PAIR.pack(fwd, aft))
+    return _normal(FinCommand, t_ns=usec * 1000, delta_fwd_rad=fwd, delta_aft_rad=aft, mode=s.mode,
+                   lockstep=s.lockstep)
+
+
+def _quantize_fins_checked(s: FinCommand) -> FinCommand:
     _check_fins(s)
     flags = mav.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP if s.lockstep else 0
     v = _FINS_STRUCT.unpack(_FINS_STRUCT.pack(_usec(s.t_ns), flags, s.delta_fwd_rad, s.delta_aft_rad,
                                               *_ZEROS_F32, FIN_MODE_FLAGS[s.mode]))
-    # |float32(delta)| <= float32(pi) follows from |delta| <= pi (rounding is monotonic); mode and
-    # flags come back as sent
     return _normal(FinCommand, t_ns=v[0] * 1000, delta_fwd_rad=v[2], delta_aft_rad=v[3], mode=s.mode,
                    lockstep=s.lockstep)
 
