@@ -55,38 +55,36 @@ _TRUTH_QUAT_TOL = 1e-6  # plant.sensors.suite._QUAT_NORM_TOL
 _I32_LO, _I32_HI = -(1 << 31), (1 << 31) - 1
 
 
+#: the float state (float64): each sensor's configuration, state and output buffer, at these offsets
+F_FIELDS = (("imu_cfg", 8), ("imu_bias", 6), ("imu_extra", 6), ("imu_out", 6), ("ahrs_cfg", 2), ("ahrs_out", 7),
+            ("dgps_cfg", 2), ("dgps_err", 3), ("dgps_p_TA_T", 3), ("dgps_out", 3))
+F_OFFSET = {name: sum(n for _, n in F_FIELDS[:i]) for i, (name, _) in enumerate(F_FIELDS)}
+F_SIZE = sum(n for _, n in F_FIELDS)
+IMU_CFG, IMU_BIAS, IMU_EXTRA, IMU_OUT, AHRS_CFG, AHRS_OUT, DGPS_CFG, DGPS_ERR, DGPS_P_TA_T, DGPS_OUT = (
+    F_OFFSET[name] for name, _ in F_FIELDS)
+
+
 class FusedState(NamedTuple):
     """Everything :func:`sense` reads and writes (arrays, updated in place).
 
     ``clock`` (int64, ``CLOCK_SIZE``): the layout above. ``z_*``: each sensor's block of standard
-    normals (rows, width of its kernel), consumed from row ``clock[ROW + channel]``. ``imu_cfg``,
-    ``imu_bias``, ``imu_extra`` (zeros), ``ahrs_cfg``, ``dgps_cfg``, ``dgps_err``, ``dgps_p_TA_T``:
-    the channels' configuration and state (:mod:`plant.sensors.channels`); ``*_out`` their output
-    buffers. ``pend_t`` (P,), ``pend_p`` (P, 3): DGPS samples measured but not yet delivered (a
-    ring: ``clock[HEAD]``, ``clock[COUNT]``), instant ns and baseline m. ``present``, ``stamps``,
-    ``y``, ``latch_clock``: the controller's :class:`~flight_controller.measurements.ArrayLatch`.
+    normals (rows, width of its kernel), consumed from row ``clock[ROW + channel]``. ``f``
+    (float64, ``F_SIZE``): the channels' configuration and state (:mod:`plant.sensors.channels`)
+    and their output buffers, at the offsets of ``F_FIELDS`` (``imu_extra`` stays zero).
+    ``pend_t`` (P,), ``pend_p`` (P, 3): DGPS samples measured but not yet delivered (a ring:
+    ``clock[HEAD]``, ``clock[COUNT]``), instant ns and baseline m. ``latch_ints``, ``latch_y``: the
+    controller's :class:`~flight_controller.measurements.ArrayLatch` (``ints``, ``y``).
     """
 
     clock: np.ndarray
     z_imu: np.ndarray
     z_ahrs: np.ndarray
     z_dgps: np.ndarray
-    imu_cfg: np.ndarray
-    imu_bias: np.ndarray
-    imu_extra: np.ndarray
-    imu_out: np.ndarray
-    ahrs_cfg: np.ndarray
-    ahrs_out: np.ndarray
-    dgps_cfg: np.ndarray
-    dgps_err: np.ndarray
-    dgps_p_TA_T: np.ndarray
-    dgps_out: np.ndarray
+    f: np.ndarray
     pend_t: np.ndarray
     pend_p: np.ndarray
-    present: np.ndarray
-    stamps: np.ndarray
-    y: np.ndarray
-    latch_clock: np.ndarray
+    latch_ints: np.ndarray
+    latch_y: np.ndarray
 
 
 _jit = numba.njit(cache=True, error_model="numpy")
@@ -114,16 +112,17 @@ def _unit(q0, q1, q2, q3):
 
 @_jit
 def _latch(st, slot, t_ns, a, b):
-    """:meth:`~flight_controller.measurements.MeasurementLatch.add` of one group value."""
-    lc = st.latch_clock
-    if t_ns > lc[0] + MAX_AHEAD_NS:
-        lc[1] += 1
+    """:meth:`~flight_controller.measurements.MeasurementLatch.add` of one group value (the
+    latch's ints: present (G,), stamps (G,), now, rejected)."""
+    li, g = st.latch_ints, st.latch_y.shape[0] // 2
+    if t_ns > li[2 * g] + MAX_AHEAD_NS:
+        li[2 * g + 1] += 1
         return
-    if not st.present[slot] or t_ns >= st.stamps[slot]:
-        st.present[slot] = True
-        st.stamps[slot] = t_ns
-        st.y[2 * slot] = a
-        st.y[2 * slot + 1] = b
+    if not li[slot] or t_ns >= li[g + slot]:
+        li[slot] = 1
+        li[g + slot] = t_ns
+        st.latch_y[2 * slot] = a
+        st.latch_y[2 * slot + 1] = b
 
 
 @_jit
@@ -145,9 +144,11 @@ def _imu(st, t, p, a, q, w, g):
     row = c[ROW + IMU]
     if row >= st.z_imu.shape[0]:
         return NO_NORMALS
-    k.imu_measure(q, w, a, g, st.z_imu, row, st.imu_cfg, st.imu_bias, st.imu_extra, st.imu_out)
+    f = st.f
+    o = f[IMU_OUT:IMU_OUT + 6]
+    k.imu_measure(q, w, a, g, st.z_imu, row, f[IMU_CFG:IMU_CFG + 8], f[IMU_BIAS:IMU_BIAS + 6],
+                  f[IMU_EXTRA:IMU_EXTRA + 6], o)
     c[ROW + IMU] = row + 1
-    o = st.imu_out
     wy, wz = _f32(o[4]), _f32(o[5])
     for i in range(6):
         if math.isnan(_f32(o[i])):
@@ -162,9 +163,9 @@ def _ahrs(st, t, q, w):
     row = c[ROW + AHRS]
     if row >= st.z_ahrs.shape[0]:
         return NO_NORMALS
-    k.ahrs_measure(q, w, st.z_ahrs, row, st.ahrs_cfg, st.ahrs_out)
+    o = st.f[AHRS_OUT:AHRS_OUT + 7]
+    k.ahrs_measure(q, w, st.z_ahrs, row, st.f[AHRS_CFG:AHRS_CFG + 2], o)
     c[ROW + AHRS] = row + 1
-    o = st.ahrs_out
     if not _unit(o[0], o[1], o[2], o[3]):
         return BAD_AHRS
     for i in range(4, 7):
@@ -189,13 +190,16 @@ def _dgps(st, t, p):
     row = c[ROW + DGPS]
     if row >= st.z_dgps.shape[0]:
         return NO_NORMALS
-    k.dgps_measure(p, st.dgps_p_TA_T, st.z_dgps, row, st.dgps_cfg, st.dgps_err, st.dgps_out)
+    f = st.f
+    o = f[DGPS_OUT:DGPS_OUT + 3]
+    k.dgps_measure(p, f[DGPS_P_TA_T:DGPS_P_TA_T + 3], st.z_dgps, row, f[DGPS_CFG:DGPS_CFG + 2],
+                   f[DGPS_ERR:DGPS_ERR + 3], o)
     c[ROW + DGPS] = row + 1
     n = st.pend_t.shape[0]
     i = (c[HEAD] + c[COUNT]) % n
     st.pend_t[i] = t
     for j in range(3):
-        st.pend_p[i, j] = st.dgps_out[j]
+        st.pend_p[i, j] = o[j]
     c[COUNT] += 1
     return 0
 
@@ -214,7 +218,7 @@ def _deliver(st, ts):
             if not (r >= _I32_LO and r <= _I32_HI):  # NaN fails it too
                 c[ERR_T] = t
                 for i in range(3):
-                    st.dgps_out[i] = st.pend_p[h, i]
+                    st.f[DGPS_OUT + i] = st.pend_p[h, i]
                 return BAD_DGPS
         # the baseline's y and z in whole mm, back in m (+ 0.0: an int has no negative zero)
         y_m = (np.rint(st.pend_p[h, 1] * 1000.0) + 0.0) / 1000.0
@@ -346,19 +350,19 @@ class FusedSensors:
             blocks.append(z)
         imu, ahrs, dgps = suite.imu, suite.ahrs, suite.dgps
         n_pending = 1 if dgps is None else dgps.latency_ns // dgps.period_ns + 2
+        f = np.zeros(F_SIZE)
+        v = self.f = {name: f[F_OFFSET[name]:F_OFFSET[name] + n] for name, n in F_FIELDS}  # named views
+        if imu is not None:
+            v["imu_cfg"][:], v["imu_bias"][:] = imu.cfg, imu.bias
+        if ahrs is not None:
+            v["ahrs_cfg"][:] = ahrs.cfg
         if dgps is not None:
+            v["dgps_cfg"][:], v["dgps_err"][:], v["dgps_p_TA_T"][:] = dgps.cfg, dgps.err, dgps.p_TA_T
             clock[LATENCY] = dgps.latency_ns
             # the fields the latch does not keep, checked once as every delivery would check them
             quantize(DgpsSample(0, (0.0, 0.0, 0.0), dgps.accuracy_m, dgps.nsats))
-        self.state = FusedState(
-            clock, *blocks,
-            imu_cfg=np.zeros(8) if imu is None else imu.cfg, imu_bias=np.zeros(6) if imu is None else imu.bias,
-            imu_extra=np.zeros(6), imu_out=np.zeros(6), ahrs_cfg=np.zeros(2) if ahrs is None else ahrs.cfg,
-            ahrs_out=np.zeros(7), dgps_cfg=np.zeros(2) if dgps is None else dgps.cfg,
-            dgps_err=np.zeros(3) if dgps is None else dgps.err,
-            dgps_p_TA_T=np.zeros(3) if dgps is None else dgps.p_TA_T, dgps_out=np.zeros(3),
-            pend_t=np.zeros(n_pending, np.int64), pend_p=np.zeros((n_pending, 3)),
-            present=latch.present, stamps=latch.stamps, y=latch.y, latch_clock=latch.clock)
+        self.state = FusedState(clock, *blocks, f=f, pend_t=np.zeros(n_pending, np.int64),
+                                pend_p=np.zeros((n_pending, 3)), latch_ints=latch.ints, latch_y=latch.y)
         self._dgps = dgps
         for index in range(3):
             self._refill_if_short(index)
@@ -368,12 +372,12 @@ class FusedSensors:
         scratch.clock[NEXT:NEXT + 3] = NEVER  # nothing due: compiles (or loads) without measuring
         sense(*args[:-1], scratch)
         self._sense = exact_overload(sense, args)
+        self._tail = args[4:]
 
     def __call__(self, t_first: int, chunk: int, rows: np.ndarray, now: int) -> None:
         """:func:`sense` over one plant stop: ``rows`` from :meth:`~plant.plant.Plant.advance_sampled`
         (the first at ``t_first``, then every ``chunk`` ns), the stop at ``now`` (ns)."""
-        p, a, q, w = self.motion
-        r = self._sense(t_first, chunk, rows, now, p, a, q, w, self.g_mps2, self.state)
+        r = self._sense(t_first, chunk, rows, now, *self._tail)
         if r:
             self._after(r, rows)
 
@@ -404,9 +408,11 @@ class FusedSensors:
             m = self.motion if i < 0 else (rows[i, 0:3], rows[i, 3:6], rows[i, 6:10], rows[i, 10:13])
             SensorTruth(*(np.array(v) for v in m), self.g_mps2)
         elif code == BAD_IMU:
-            quantize(ImuSample(t, st.imu_out[:3], st.imu_out[3:]))
+            out = self.f["imu_out"]
+            quantize(ImuSample(t, out[:3], out[3:]))
         elif code == BAD_AHRS:
-            quantize(AttitudeSample(t, st.ahrs_out[:4], st.ahrs_out[4:]))
+            out = self.f["ahrs_out"]
+            quantize(AttitudeSample(t, out[:4], out[4:]))
         elif code == BAD_DGPS:
-            quantize(DgpsSample(t, st.dgps_out, self._dgps.accuracy_m, self._dgps.nsats))
+            quantize(DgpsSample(t, self.f["dgps_out"], self._dgps.accuracy_m, self._dgps.nsats))
         raise RuntimeError(f"fused sensor tick: error {code} at t = {t} ns that the sample path accepts")

@@ -168,6 +168,7 @@ class PlantSide:
         self._p_drogue = StateLayout(s.model.n).drogue_position
         self._fused: FusedSensors | None = None  #: the sensors latching in process (latch_sensors)
         self._delivered: list[FinCommand] = []  # commands due now, with the sensors latching
+        self._down_used = False  # a command went into the down channel
         self.max_drift = self.plant.link_length_error()  # also loads the compiled kernel now
         self.sensors.warm(SensorTruth.borrowed(*self.plant.drogue_motion(), self._g_mps2))
         self._record()
@@ -206,9 +207,10 @@ class PlantSide:
         if self.faults is not None and self.faults.silent(t):
             self.paused_commands += 1
             return
-        if self._fused is not None and t <= self.plant.t_ns and not len(self.down):
+        if self._fused is not None and t <= self.plant.t_ns and not self._down_used:
             self._delivered.append(cmd)  # the identity link's delivery: due at the next step
             return
+        self._down_used = True
         self.down.push(t, cmd)
 
     def apply_command(self, cmd: FinCommand, now_ns: int | None = None) -> bool:
@@ -305,15 +307,16 @@ class PlantSide:
         while plant.t_ns < t_end_ns:
             if delivered:
                 self._apply_delivered()
-            if len(down):
+            if self._down_used:
                 for cmd in down.pop_due(plant.t_ns):
                     self.apply_command(cmd)
             self._watchdog()
             t = plant.t_ns
             nxt = min((t // stop_ns + 1) * stop_ns, t_end_ns)
-            due = down.next_due_ns() if len(down) else None
-            if due is not None and t < due < nxt:
-                nxt = -(-due // dt) * dt
+            if self._down_used:
+                due = down.next_due_ns()
+                if due is not None and t < due < nxt:
+                    nxt = -(-due // dt) * dt
             if not self.failsafe:
                 fire = ((self._last_valid_ns + self.command_timeout_ns) // chunk_ns + 1) * chunk_ns
                 if t < fire < nxt:
@@ -327,7 +330,7 @@ class PlantSide:
                 self.max_drift = max(self.max_drift, plant.link_length_error())
         if delivered:
             self._apply_delivered()
-        if len(down):
+        if self._down_used:
             for cmd in down.pop_due(plant.t_ns):
                 self.apply_command(cmd)
 

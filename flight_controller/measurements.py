@@ -124,18 +124,19 @@ class ArrayLatch:
     The in-process run's compiled sensor tick (:mod:`drogue_hil.fused_tick`) latches the samples it
     measures here without building sample objects; the controller side reads the arrays, and
     :meth:`add` latches a sample object as :meth:`MeasurementLatch.add` does. Group
-    ``LATCH_GROUPS[g]`` has a sample when ``present[g]``: its stamp ``stamps[g]`` (ns) and its
+    ``LATCH_GROUPS[g]`` has a sample when ``present[g]`` (1): its stamp ``stamps[g]`` (ns) and its
     vector ``y[2 g: 2 g + 2]`` (the values :class:`MeasurementLatch` keeps for it). ``clock[0]``
     is the controller's time (``now_ns``, its last tick), ``clock[1]`` the count of samples
     dropped as stamped more than :data:`link.messages.MAX_AHEAD_NS` after it
-    (``rejected_future``).
+    (``rejected_future``). ``present``, ``stamps`` and ``clock`` are views of one int64 array,
+    ``ints`` (what the compiled producers and consumers take).
     """
 
     def __init__(self):
-        self.present = np.zeros(len(LATCH_GROUPS), np.bool_)
-        self.stamps = np.zeros(len(LATCH_GROUPS), np.int64)
-        self.y = np.zeros(2 * len(LATCH_GROUPS), np.float64)
-        self.clock = np.zeros(2, np.int64)
+        g = len(LATCH_GROUPS)
+        self.ints = np.zeros(2 * g + 2, np.int64)
+        self.present, self.stamps, self.clock = self.ints[:g], self.ints[g:2 * g], self.ints[2 * g:]
+        self.y = np.zeros(2 * g, np.float64)
 
     @property
     def now_ns(self) -> int:
@@ -156,6 +157,9 @@ class ArrayLatch:
         return {name: (stamps[g], (y[2 * g], y[2 * g + 1]))
                 for g, name in enumerate(LATCH_GROUPS) if self.present[g]}
 
+    def snapshot(self) -> dict[str, tuple[int, tuple[float, ...]]]:
+        return self.latest
+
     def add(self, sample) -> None:
         """Latch one sample as :meth:`MeasurementLatch.add` does (other sample types are ignored)."""
         if sample.t_ns > int(self.clock[0]) + MAX_AHEAD_NS:
@@ -171,30 +175,25 @@ class ArrayLatch:
 
     def _put(self, g: int, t_ns: int, a: float, b: float) -> None:
         if not self.present[g] or t_ns >= self.stamps[g]:
-            self.present[g] = True
+            self.present[g] = 1
             self.stamps[g] = t_ns
             self.y[2 * g], self.y[2 * g + 1] = a, b
 
-    def stamp_of(self, group: str) -> int:
-        """The stamp of ``group``'s newest sample (ns)."""
-        return int(self.stamps[LATCH_GROUPS.index(group)])
-
-    def snapshot(self) -> dict[str, tuple[int, tuple[float, ...]]]:
-        return self.latest
-
 
 @numba.njit(cache=True)
-def stage_latch(now, present_l, stamps_l, y_l, slot, present, ok, stamps, y, never_ns):
+def stage_latch(now, latch_ints, latch_y, slot, present, ok, stamps, y, never_ns, rows, scale, raw_lo, raw_hi, y_raw):
     """An :class:`ArrayLatch`'s groups into the fixed-point law's input buffers, as
     :meth:`flight_controller.law.FixedLaw.step` stages the measurement mapping the latch's
-    snapshot would give it: every group's vector has two values and an integer stamp.
+    snapshot would give it (every group's vector has two values and an integer stamp), then its
+    sensor driver's :func:`quantize_groups` (``y``, ``rows``, ``ok``, ``scale``, ``raw_lo``,
+    ``raw_hi``, ``y_raw`` as there).
 
     Parameters
     ----------
     now : int
         The tick (ns), checked by the law's watchdog.
-    present_l, stamps_l, y_l : ndarray
-        The latch (:class:`ArrayLatch`).
+    latch_ints, latch_y : ndarray
+        The latch (:class:`ArrayLatch`: ``ints``, ``y``).
     slot : ndarray of int64, shape (G,)
         The latch slot of each of the law's groups (-1: none, the group never has a sample).
     present, ok, stamps : ndarray, shape (G,)
@@ -204,14 +203,16 @@ def stage_latch(now, present_l, stamps_l, y_l, slot, present, ok, stamps, y, nev
     y : ndarray of float64, shape (2 G,)
         The law's float sample buffer: group ``g`` in ``y[2 g: 2 g + 2]``.
     """
+    n = latch_y.shape[0] // 2
     for g in range(slot.shape[0]):
         j = slot[g]
-        if j < 0 or not present_l[j]:
+        if j < 0 or not latch_ints[j]:
             present[g] = False
             continue
         present[g] = True
-        y[2 * g] = y_l[2 * j]
-        y[2 * g + 1] = y_l[2 * j + 1]
+        y[2 * g] = latch_y[2 * j]
+        y[2 * g + 1] = latch_y[2 * j + 1]
         ok[g] = True
-        s = stamps_l[j]
+        s = latch_ints[n + j]
         stamps[g] = now + 1 if s > now else (s if s > never_ns else never_ns)
+    quantize_groups(y, rows, ok, scale, raw_lo, raw_hi, y_raw)

@@ -16,7 +16,7 @@ from drogue_hil.compiled import exact_overload
 from link.samples import FinCommand, FinMode, Sample, from_normal
 
 from .law import Command
-from .measurements import LATCH_GROUPS, ArrayLatch, MeasurementLatch, quantize_groups, stage_latch
+from .measurements import LATCH_GROUPS, ArrayLatch, MeasurementLatch, stage_latch
 from .watchdog import NEVER_NS, Mode
 
 _TWO_PI = 2.0 * math.pi
@@ -158,9 +158,9 @@ class FixedLatchTick:
     :class:`~flight_controller.measurements.ArrayLatch`, without the measurement mapping: the same
     command, estimate and verdicts as ``law.step(now_ns, latch.snapshot())``.
 
-    The latch's groups go straight into the law's sensor-driver buffers
-    (:func:`~flight_controller.measurements.stage_latch`), then the law's quantizing ingest and its
-    core's compiled tick run as in ``FixedLaw.step``. Built by :meth:`for_law` only for a law whose
+    The latch's groups go straight into the law's sensor-driver buffers and through its quantizing
+    ingest (:func:`~flight_controller.measurements.stage_latch`, one compiled call), then its
+    core's compiled tick runs as in ``FixedLaw.step``. Built by :meth:`for_law` only for a law whose
     groups are latch groups of two values each (what the snapshot offers it); any other law ticks
     through ``law.step``. Two fin angles, one binary-angle step for both.
     """
@@ -170,16 +170,12 @@ class FixedLatchTick:
         self.law, self.latch = law, latch
         self.present, self.ok, self.stamps, self.y_raw = core.samples
         slot = np.array([LATCH_GROUPS.index(n) if n in LATCH_GROUPS else -1 for n in core.names], np.int64)
-        stage_args = (0, latch.present, latch.stamps, latch.y, slot, self.present, self.ok, self.stamps, law._y,
-                      NEVER_NS)
-        ingest_args = (law._y, law._rows, self.ok, law._scale, law._raw_lo, law._raw_hi, self.y_raw)
-        # compiled now, on scratch buffers (changes nothing); then called through their exact entry points
-        stage_latch(*stage_args[:5], self.present.copy(), self.ok.copy(), self.stamps.copy(), law._y.copy(), NEVER_NS)
-        quantize_groups(law._y.copy(), law._rows, self.ok.copy(), law._scale, law._raw_lo, law._raw_hi,
-                        self.y_raw.copy())
-        self._stage = exact_overload(stage_latch, stage_args)
-        self._ingest = exact_overload(quantize_groups, ingest_args)
-        self._stage_args, self._ingest_args = stage_args[1:], ingest_args
+        args = (0, latch.ints, latch.y, slot, self.present, self.ok, self.stamps, law._y, NEVER_NS, law._rows,
+                law._scale, law._raw_lo, law._raw_hi, self.y_raw)
+        # compiled now, on scratch buffers (changes nothing); then called through its exact entry point
+        stage_latch(*(a.copy() if isinstance(a, np.ndarray) and i >= 4 else a for i, a in enumerate(args)))
+        self._stage = exact_overload(stage_latch, args)
+        self._stage_args = args[1:]
         self._rad_per_bam = float(law._rad_per_bam_v[0])
 
     @classmethod
@@ -199,7 +195,6 @@ class FixedLatchTick:
         core = self.core
         now = core.begin_tick(now_ns)
         self._stage(now, *self._stage_args)
-        self._ingest(*self._ingest_args)
         rc = core.run(now)
         k = self._rad_per_bam
         b0, b1 = rc.u_bam.tolist()

@@ -525,7 +525,8 @@ def _quantize_dgps(s: DgpsSample) -> DgpsSample:
 
 def _quantize_fins(s: FinCommand) -> FinCommand:
     fwd, aft, usec = s.delta_fwd_rad, s.delta_aft_rad, s.t_ns // 1000
-    if not (abs(fwd) <= math.pi and abs(aft) <= math.pi and 0 <= usec < _U64_END and s.mode in FIN_MODE_FLAGS):
+    if not (abs(fwd) <= math.pi and abs(aft) <= math.pi and 0 <= usec < _U64_END
+            and (type(s.mode) is FinMode or s.mode in FIN_MODE_FLAGS)):
         return _quantize_fins_checked(s)  # raises what the wire raises, or packs it all
     # the two angles through the message's float32 fields: the same rounding as its whole struct;
     # |float32(delta)| <= float32(pi) follows from |delta| <= pi (rounding is monotonic); the time,

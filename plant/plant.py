@@ -105,7 +105,10 @@ class Plant:
 
     def command_fins(self, cmd_rad) -> None:
         """Set the shaft-angle command (forward, aft), rad, applied through the servos from now on."""
-        self.actuators.cmd_rad[:] = cmd_rad
+        if type(cmd_rad) is tuple and len(cmd_rad) == 2:  # a command's two floats: the cheaper writes
+            self.actuators.cmd_rad[0], self.actuators.cmd_rad[1] = cmd_rad
+        else:
+            self.actuators.cmd_rad[:] = cmd_rad
 
     def advance(self, n_steps: int = 1) -> None:
         """Integrate ``n_steps`` steps of ``dt_ns``."""
