@@ -16,9 +16,10 @@ series, telemetry records, events. State: the plant, the servos, the sensors, th
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+import numba
 import numpy as np
 
 from flight_controller.law import angle_diff
@@ -86,12 +87,48 @@ class CommandStats:
     lost: int = 0  #: dropped by the injected impairment (sim-time channel)
 
 
-@dataclass
+@numba.njit(cache=True)
+def _write_record(rows, i, t_s, y, p_at, fin_rad, cmd_rad):
+    """Row ``i`` of ``rows``: t_s, the drogue position ``y[p_at: p_at + 3]``, fin angles, commands."""
+    rows[i, 0] = t_s
+    for j in range(3):
+        rows[i, 1 + j] = y[p_at + j]
+    for j in range(2):
+        rows[i, 4 + j] = fin_rad[j]
+        rows[i, 6 + j] = cmd_rad[j]
+
+
 class Series:
-    t_s: list = field(default_factory=list)
-    p_D_T: list = field(default_factory=list)
-    fin_rad: list = field(default_factory=list)
-    cmd_rad: list = field(default_factory=list)
+    """The recorded series, one row a record: ``t_s`` (N,) s, ``p_D_T`` (N, 3) m (tanker axes),
+    ``fin_rad`` (N, 2) and ``cmd_rad`` (N, 2) ring angles and commands, rad (views of one buffer,
+    ``rows``, that grows as records come)."""
+
+    def __init__(self, capacity: int):
+        self.rows = np.zeros((max(capacity, 1), 8))
+        self.n = 0
+
+    def next_row(self) -> int:
+        """The index of a new row (the buffer doubled when full)."""
+        if self.n == self.rows.shape[0]:
+            self.rows = np.concatenate([self.rows, np.zeros_like(self.rows)])
+        self.n += 1
+        return self.n - 1
+
+    @property
+    def t_s(self) -> np.ndarray:
+        return self.rows[:self.n, 0]
+
+    @property
+    def p_D_T(self) -> np.ndarray:
+        return self.rows[:self.n, 1:4]
+
+    @property
+    def fin_rad(self) -> np.ndarray:
+        return self.rows[:self.n, 4:6]
+
+    @property
+    def cmd_rad(self) -> np.ndarray:
+        return self.rows[:self.n, 6:8]
 
 
 class PlantSide:
@@ -164,8 +201,8 @@ class PlantSide:
         self._last_cmd_t_ns = -1
         self._last_valid_ns = 0
         self._failsafe_ns = 0
-        self.series = Series()
-        self._p_drogue = StateLayout(s.model.n).drogue_position
+        self.series = Series(self.end_ns // self.record_ns + 1)
+        self._p_at = StateLayout(s.model.n).drogue_position.start
         self._fused: FusedSensors | None = None  #: the sensors latching in process (latch_sensors)
         self._delivered: list[FinCommand] = []  # commands due now, with the sensors latching
         self._down_used = False  # a command went into the down channel
@@ -301,20 +338,19 @@ class PlantSide:
     def _advance_latched(self, t_end_ns: int) -> None:
         """:meth:`advance_to` with the sensors latching (:meth:`latch_sensors`): the same stops,
         without faults or link impairments to look after."""
-        plant, dt, chunk_ns, stop_ns, down, sense = (self.plant, self.dt_ns, self.chunk_ns, self.stop_ns, self.down,
-                                                     self._fused)
-        delivered = self._delivered
+        plant, dt, chunk_ns, stop_ns, sense = self.plant, self.dt_ns, self.chunk_ns, self.stop_ns, self._fused
+        if self._delivered:
+            self._apply_delivered()
         while plant.t_ns < t_end_ns:
-            if delivered:
-                self._apply_delivered()
-            if self._down_used:
-                for cmd in down.pop_due(plant.t_ns):
-                    self.apply_command(cmd)
-            self._watchdog()
             t = plant.t_ns
+            if self._down_used:
+                for cmd in self.down.pop_due(t):
+                    self.apply_command(cmd)
+            if not self.failsafe and t - self._last_valid_ns > self.command_timeout_ns:
+                self._watchdog()
             nxt = min((t // stop_ns + 1) * stop_ns, t_end_ns)
             if self._down_used:
-                due = down.next_due_ns()
+                due = self.down.next_due_ns()
                 if due is not None and t < due < nxt:
                     nxt = -(-due // dt) * dt
             if not self.failsafe:
@@ -328,10 +364,10 @@ class PlantSide:
                 self._record()
             if now % 1_000_000_000 == 0:
                 self.max_drift = max(self.max_drift, plant.link_length_error())
-        if delivered:
+        if self._delivered:
             self._apply_delivered()
         if self._down_used:
-            for cmd in down.pop_due(plant.t_ns):
+            for cmd in self.down.pop_due(plant.t_ns):
                 self.apply_command(cmd)
 
     def _apply_delivered(self) -> None:
@@ -369,15 +405,11 @@ class PlantSide:
                                  f"({self.failsafe_policy})"))
 
     def _record(self) -> None:
-        plant = self.plant
-        p = plant.y[self._p_drogue].copy()
-        se = self.series
-        se.t_s.append(plant.t_ns * 1e-9)
-        se.p_D_T.append(p)
-        se.fin_rad.append(self.act.state.angle_rad.copy())
-        se.cmd_rad.append(self.act.cmd_rad.copy())
+        plant, se = self.plant, self.series
+        i = se.next_row()
+        _write_record(se.rows, i, plant.t_ns * 1e-9, plant.y, self._p_at, self.act.state.angle_rad, self.act.cmd_rad)
         if self.telemetry:
-            self._telemetry_record(p)
+            self._telemetry_record(se.rows[i, 1:4].copy())
 
     def _telemetry_record(self, p: np.ndarray) -> None:
         # snapshot now (cheap copies); encode later in take_outputs, off the sensor frames' path
@@ -423,10 +455,10 @@ class PlantSide:
         """Run metrics (docs/design.md) from the recorded drogue positions (plus the plant's counters)."""
         cfg, s = self.cfg, self.setup
         self.max_drift = max(self.max_drift, self.plant.link_length_error())
-        t, p = np.asarray(self.series.t_s), np.asarray(self.series.p_D_T)
+        t, p = self.series.t_s.copy(), self.series.p_D_T.copy()
         m = deviation_metrics(t, p, s.p_ref_T, cfg.scenario.settling_s, cfg.scenario.capture_radius_m)
         self.commands.lost = self.down.stats.lost
-        cmd = np.asarray(self.series.cmd_rad)
+        cmd = self.series.cmd_rad.copy()
         du = angle_diff(cmd, self.u_trim_rad)  # the short way round, rad
         sel = t >= cfg.scenario.settling_s - 1e-12
         half = t >= 0.5 * t[-1]
@@ -451,5 +483,5 @@ class PlantSide:
 
     def series_arrays(self) -> dict:
         se = self.series
-        return {"t_s": np.asarray(se.t_s), "p_D_T": np.asarray(se.p_D_T), "fin_rad": np.asarray(se.fin_rad),
-                "cmd_rad": np.asarray(se.cmd_rad)}
+        return {"t_s": se.t_s.copy(), "p_D_T": se.p_D_T.copy(), "fin_rad": se.fin_rad.copy(),
+                "cmd_rad": se.cmd_rad.copy()}
