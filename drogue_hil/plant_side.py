@@ -219,8 +219,9 @@ class PlantSide:
 
         Only where no one needs the samples themselves: identity links both ways, no injected
         fault, nothing advanced yet, and stamps within the wire's 32-bit millisecond fields. From
-        then on :meth:`advance_to` returns no samples and a command pushed at or before the
-        plant's time is applied at once (an identity link delivers it at the next step).
+        then on :meth:`advance_to` returns no samples (the latch has them), and a command pushed
+        at or before the plant's time waits for the next step outside the link, where the
+        identity link would deliver it.
         """
         from .fused_tick import FusedSensors
 
@@ -285,7 +286,8 @@ class PlantSide:
         measure and records. Where only the sensors need the plant (between multiples of
         ``stop_ns``, no delivery, no watchdog deadline), one kernel call steps over those grid
         points and hands their drogue motion back (:meth:`plant.plant.Plant.advance_sampled`),
-        with the very values a stop there would have seen.
+        with the very values a stop there would have seen. With the sensors latching
+        (:meth:`latch_sensors`) the samples go to the controller's latch and the list is empty.
         """
         plant, dt = self.plant, self.dt_ns
         if t_end_ns % dt:
