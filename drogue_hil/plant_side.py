@@ -16,8 +16,10 @@ series, telemetry records, events. State: the plant, the servos, the sensors, th
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
+import numba
 import numpy as np
 
 from flight_controller.law import angle_diff
@@ -36,6 +38,9 @@ from telemetry.metrics import deviation_metrics, trajectory_digest
 
 from .assembly import RunSetup
 from .config import Config
+
+if TYPE_CHECKING:
+    from .fused_tick import FusedSensors
 
 
 @dataclass
@@ -82,12 +87,48 @@ class CommandStats:
     lost: int = 0  #: dropped by the injected impairment (sim-time channel)
 
 
-@dataclass
+@numba.njit(cache=True)
+def _write_record(rows, i, t_s, y, p_at, fin_rad, cmd_rad):
+    """Row ``i`` of ``rows``: t_s, the drogue position ``y[p_at: p_at + 3]``, fin angles, commands."""
+    rows[i, 0] = t_s
+    for j in range(3):
+        rows[i, 1 + j] = y[p_at + j]
+    for j in range(2):
+        rows[i, 4 + j] = fin_rad[j]
+        rows[i, 6 + j] = cmd_rad[j]
+
+
 class Series:
-    t_s: list = field(default_factory=list)
-    p_D_T: list = field(default_factory=list)
-    fin_rad: list = field(default_factory=list)
-    cmd_rad: list = field(default_factory=list)
+    """The recorded series, one row a record: ``t_s`` (N,) s, ``p_D_T`` (N, 3) m (tanker axes),
+    ``fin_rad`` (N, 2) and ``cmd_rad`` (N, 2) ring angles and commands, rad (views of one buffer,
+    ``rows``, that grows as records come)."""
+
+    def __init__(self, capacity: int):
+        self.rows = np.zeros((max(capacity, 1), 8))
+        self.n = 0
+
+    def next_row(self) -> int:
+        """The index of a new row (the buffer doubled when full)."""
+        if self.n == self.rows.shape[0]:
+            self.rows = np.concatenate([self.rows, np.zeros_like(self.rows)])
+        self.n += 1
+        return self.n - 1
+
+    @property
+    def t_s(self) -> np.ndarray:
+        return self.rows[:self.n, 0]
+
+    @property
+    def p_D_T(self) -> np.ndarray:
+        return self.rows[:self.n, 1:4]
+
+    @property
+    def fin_rad(self) -> np.ndarray:
+        return self.rows[:self.n, 4:6]
+
+    @property
+    def cmd_rad(self) -> np.ndarray:
+        return self.rows[:self.n, 6:8]
 
 
 class PlantSide:
@@ -160,12 +201,35 @@ class PlantSide:
         self._last_cmd_t_ns = -1
         self._last_valid_ns = 0
         self._failsafe_ns = 0
-        self.series = Series()
+        self.series = Series(self.end_ns // self.record_ns + 1)
+        self._p_at = StateLayout(s.model.n).drogue_position.start
+        self._fused: FusedSensors | None = None  #: the sensors latching in process (latch_sensors)
+        self._delivered: list[FinCommand] = []  # commands due now, with the sensors latching
+        self._down_used = False  # a command went into the down channel
         self.max_drift = self.plant.link_length_error()  # also loads the compiled kernel now
         self.sensors.warm(SensorTruth.borrowed(*self.plant.drogue_motion(), self._g_mps2))
         self._record()
         if telemetry:  # encode the first record now: loads the compiled helpers before any loop runs
             self._encode_snapshot(self._snapshots.pop())
+
+    def latch_sensors(self, latch) -> bool:
+        """Let the sensors latch their samples, as the link would deliver them, straight into the
+        controller's ``latch`` (:class:`flight_controller.measurements.ArrayLatch`), one compiled
+        call per plant stop (:class:`drogue_hil.fused_tick.FusedSensors`); True if they do.
+
+        Only where no one needs the samples themselves: identity links both ways, no injected
+        fault, nothing advanced yet, and stamps within the wire's 32-bit millisecond fields. From
+        then on :meth:`advance_to` returns no samples (the latch has them), and a command pushed
+        at or before the plant's time waits for the next step outside the link, where the
+        identity link would deliver it.
+        """
+        from .fused_tick import FusedSensors
+
+        if (self.faults is not None or not self.up.profile.is_identity or not self.down.profile.is_identity
+                or self.plant.t_ns != 0 or self.end_ns // 1_000_000 >= 1 << 32 or self._fused is not None):
+            return False
+        self._fused = FusedSensors(self.sensors, latch, self.stop_ns, self.plant.drogue_motion(), self._g_mps2)
+        return True
 
     # inputs ------------------------------------------------------------------------------------
     @property
@@ -181,6 +245,10 @@ class PlantSide:
         if self.faults is not None and self.faults.silent(t):
             self.paused_commands += 1
             return
+        if self._fused is not None and t <= self.plant.t_ns and not self._down_used:
+            self._delivered.append(cmd)  # the identity link's delivery: due at the next step
+            return
+        self._down_used = True
         self.down.push(t, cmd)
 
     def apply_command(self, cmd: FinCommand, now_ns: int | None = None) -> bool:
@@ -218,11 +286,15 @@ class PlantSide:
         measure and records. Where only the sensors need the plant (between multiples of
         ``stop_ns``, no delivery, no watchdog deadline), one kernel call steps over those grid
         points and hands their drogue motion back (:meth:`plant.plant.Plant.advance_sampled`),
-        with the very values a stop there would have seen.
+        with the very values a stop there would have seen. With the sensors latching
+        (:meth:`latch_sensors`) the samples go to the controller's latch and the list is empty.
         """
         plant, dt = self.plant, self.dt_ns
         if t_end_ns % dt:
             raise ValueError(f"advance_to({t_end_ns}): not a multiple of the step {dt} ns")
+        if self._fused is not None:
+            self._advance_latched(t_end_ns)
+            return []
         # locals: this loop runs every tick of every run
         down, up, sensors, chunk_ns, stop_ns, record_ns, g = (self.down, self.up, self.sensors, self.chunk_ns,
                                                               self.stop_ns, self.record_ns, self._g_mps2)
@@ -265,6 +337,46 @@ class PlantSide:
             self.apply_command(cmd)
         return up.pop_due(plant.t_ns)
 
+    def _advance_latched(self, t_end_ns: int) -> None:
+        """:meth:`advance_to` with the sensors latching (:meth:`latch_sensors`): the same stops,
+        without faults or link impairments to look after."""
+        plant, dt, chunk_ns, stop_ns, sense = self.plant, self.dt_ns, self.chunk_ns, self.stop_ns, self._fused
+        if self._delivered:
+            self._apply_delivered()
+        while plant.t_ns < t_end_ns:
+            t = plant.t_ns
+            if self._down_used:
+                for cmd in self.down.pop_due(t):
+                    self.apply_command(cmd)
+            if not self.failsafe and t - self._last_valid_ns > self.command_timeout_ns:
+                self._watchdog()
+            nxt = min((t // stop_ns + 1) * stop_ns, t_end_ns)
+            if self._down_used:
+                due = self.down.next_due_ns()
+                if due is not None and t < due < nxt:
+                    nxt = -(-due // dt) * dt
+            if not self.failsafe:
+                fire = ((self._last_valid_ns + self.command_timeout_ns) // chunk_ns + 1) * chunk_ns
+                if t < fire < nxt:
+                    nxt = fire
+            motion = plant.advance_sampled((nxt - t) // dt, chunk_ns)
+            now = plant.t_ns
+            sense((t // chunk_ns + 1) * chunk_ns, chunk_ns, motion, now)
+            if now % self.record_ns == 0:
+                self._record()
+            if now % 1_000_000_000 == 0:
+                self.max_drift = max(self.max_drift, plant.link_length_error())
+        if self._delivered:
+            self._apply_delivered()
+        if self._down_used:
+            for cmd in self.down.pop_due(plant.t_ns):
+                self.apply_command(cmd)
+
+    def _apply_delivered(self) -> None:
+        for cmd in self._delivered:
+            self.apply_command(cmd)
+        self._delivered.clear()
+
     def _fault_edge(self) -> None:
         """Faults starting or ending now: servo parameters for the steps from now on, events."""
         now, plan = self.plant.t_ns, self.faults
@@ -295,15 +407,11 @@ class PlantSide:
                                  f"({self.failsafe_policy})"))
 
     def _record(self) -> None:
-        plant, n = self.plant, self.setup.model.n
-        p = plant.y[StateLayout(n).drogue_position].copy()
-        se = self.series
-        se.t_s.append(plant.t_ns * 1e-9)
-        se.p_D_T.append(p)
-        se.fin_rad.append(self.act.state.angle_rad.copy())
-        se.cmd_rad.append(self.act.cmd_rad.copy())
+        plant, se = self.plant, self.series
+        i = se.next_row()
+        _write_record(se.rows, i, plant.t_ns * 1e-9, plant.y, self._p_at, self.act.state.angle_rad, self.act.cmd_rad)
         if self.telemetry:
-            self._telemetry_record(p)
+            self._telemetry_record(se.rows[i, 1:4].copy())
 
     def _telemetry_record(self, p: np.ndarray) -> None:
         # snapshot now (cheap copies); encode later in take_outputs, off the sensor frames' path
@@ -349,10 +457,10 @@ class PlantSide:
         """Run metrics (docs/design.md) from the recorded drogue positions (plus the plant's counters)."""
         cfg, s = self.cfg, self.setup
         self.max_drift = max(self.max_drift, self.plant.link_length_error())
-        t, p = np.asarray(self.series.t_s), np.asarray(self.series.p_D_T)
+        t, p = self.series.t_s.copy(), self.series.p_D_T.copy()
         m = deviation_metrics(t, p, s.p_ref_T, cfg.scenario.settling_s, cfg.scenario.capture_radius_m)
         self.commands.lost = self.down.stats.lost
-        cmd = np.asarray(self.series.cmd_rad)
+        cmd = self.series.cmd_rad.copy()
         du = angle_diff(cmd, self.u_trim_rad)  # the short way round, rad
         sel = t >= cfg.scenario.settling_s - 1e-12
         half = t >= 0.5 * t[-1]
@@ -377,5 +485,5 @@ class PlantSide:
 
     def series_arrays(self) -> dict:
         se = self.series
-        return {"t_s": np.asarray(se.t_s), "p_D_T": np.asarray(se.p_D_T), "fin_rad": np.asarray(se.fin_rad),
-                "cmd_rad": np.asarray(se.cmd_rad)}
+        return {"t_s": se.t_s.copy(), "p_D_T": se.p_D_T.copy(), "fin_rad": se.fin_rad.copy(),
+                "cmd_rad": se.cmd_rad.copy()}
