@@ -170,13 +170,14 @@ class FixedLatchTick:
         self.law, self.latch = law, latch
         self.present, self.ok, self.stamps, self.y_raw = core.samples
         slot = np.array([LATCH_GROUPS.index(n) if n in LATCH_GROUPS else -1 for n in core.names], np.int64)
-        args = (0, latch.ints, latch.y, slot, self.present, self.ok, self.stamps, law._y, NEVER_NS, law._rows,
-                law._scale, law._raw_lo, law._raw_hi, self.y_raw)
+        buf = law.ingest
+        args = (0, latch.ints, latch.y, slot, self.present, self.ok, self.stamps, buf.y, NEVER_NS, buf.rows,
+                buf.scale, buf.raw_lo, buf.raw_hi, self.y_raw)
         # compiled now, on scratch buffers (changes nothing); then called through its exact entry point
         stage_latch(*(a.copy() if isinstance(a, np.ndarray) and i >= 4 else a for i, a in enumerate(args)))
         self._stage = exact_overload(stage_latch, args)
         self._stage_args = args[1:]
-        self._rad_per_bam = float(law._rad_per_bam_v[0])
+        self._rad_per_bam = float(law.rad_per_bam[0])
 
     @classmethod
     def for_law(cls, law, latch: ArrayLatch) -> FixedLatchTick | None:
@@ -186,8 +187,8 @@ class FixedLatchTick:
 
         if type(law) is not FixedLaw or not set(LATCH_GROUPS) <= set(law.core.names):
             return None
-        k = law._rad_per_bam_v
-        if any(shape != (2,) for shape in law.core._shapes) or k.shape != (2,) or k[0] != k[1]:
+        k = law.rad_per_bam
+        if any(shape != (2,) for shape in law.core.group_shapes) or k.shape != (2,) or k[0] != k[1]:
             return None
         return cls(law, latch)
 
@@ -214,9 +215,9 @@ class LatchedCommand(Command):
     def __getattr__(self, name: str):  # only for attributes not in the instance dict
         d = self.__dict__
         if name == "u_rad":
-            value = d["u_bam"] * d["law"]._rad_per_bam_v
+            value = d["u_bam"] * d["law"].rad_per_bam
         elif name == "x_hat":
-            value = d["x_raw"] * d["law"]._x_lsb_v
+            value = d["x_raw"] * d["law"].x_lsb
         else:
             raise AttributeError(name)
         d[name] = value

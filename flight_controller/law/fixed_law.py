@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Mapping
+from typing import Mapping, NamedTuple
 
 import numpy as np
 
@@ -29,7 +29,7 @@ from flight_controller.law.common import (Command, Measurements, RawCommand, fas
 from flight_controller.params import LawParams
 from flight_controller.watchdog import Mode, kernel_stamp
 
-__all__ = ["FixedCore", "FixedLaw", "StepErrorBound", "integer_parameters", "step_error_bound"]
+__all__ = ["FixedCore", "FixedLaw", "IngestBuffers", "StepErrorBound", "integer_parameters", "step_error_bound"]
 
 _MODES = tuple(Mode)  # indexed by mode code
 
@@ -129,6 +129,11 @@ class FixedCore:
         return self._names
 
     @property
+    def group_shapes(self) -> tuple[tuple[int, ...], ...]:
+        """Each group's measurement vector shape, in correction order."""
+        return self._shapes
+
+    @property
     def x_raw(self) -> np.ndarray:
         """State estimate, raw in the state Q format."""
         return self.state.x.copy()
@@ -213,6 +218,18 @@ class FixedCore:
         return names
 
 
+class IngestBuffers(NamedTuple):
+    """The float side of :class:`FixedLaw`'s sensor driver, for callers that fill its input buffer
+    themselves (:class:`flight_controller.runner.FixedLatchTick`) and quantize it as ``step`` does
+    (:func:`flight_controller.sensor_driver.quantize_groups`)."""
+
+    y: np.ndarray        #: (m,) float64, every group's measurement vector end to end, in its units
+    rows: np.ndarray     #: the groups' row ranges in ``y`` (the core's gains rows)
+    scale: np.ndarray    #: (n_groups,) 2^frac_bits of each group's Q format
+    raw_lo: np.ndarray   #: (n_groups,) int64, the smallest raw value of each group's format
+    raw_hi: np.ndarray   #: (n_groups,) int64, the largest
+
+
 class FixedLaw:
     """The fixed-point law with a float boundary; same interface as :class:`~flight_controller.law.FloatLaw`.
 
@@ -239,6 +256,21 @@ class FixedLaw:
                                 (self._y[sl] for sl in core._slices)))
         self._rad_per_bam_v = np.full(core.state.u.shape, math.ldexp(2.0 * math.pi, -fp.BAM_BITS))
         self._x_lsb_v = np.full(core.state.x.shape, fixed.x_fmt.lsb)
+
+    @property
+    def ingest(self) -> IngestBuffers:
+        """The sensor driver's buffers (written by ``step``; shared, not copies)."""
+        return IngestBuffers(self._y, self._rows, self._scale, self._raw_lo, self._raw_hi)
+
+    @property
+    def rad_per_bam(self) -> np.ndarray:
+        """(n_inputs,) rad per binary-angle step: ``u_rad = u_bam * rad_per_bam``."""
+        return self._rad_per_bam_v
+
+    @property
+    def x_lsb(self) -> np.ndarray:
+        """(n_states,) state units per raw step: ``x_hat = x_raw * x_lsb``."""
+        return self._x_lsb_v
 
     @classmethod
     def from_gains(cls, gains: Gains, params: LawParams = LawParams()) -> FixedLaw:
