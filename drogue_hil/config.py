@@ -268,11 +268,13 @@ class Design:
     allocation_hysteresis_hole: float = param(1.25, min=1.0, max=3.0,
                                               doc="force design: the hold rule's reach in units of the pairs' "
                                                   "difference 1 - rho (the hole no configuration reaches)")
-    allocation_method: str = param("exact", choices=("exact", "line"),
+    allocation_method: str = param("exact", choices=("exact", "line", "plan"),
                                    doc="force design: 'exact' slews the rings to the law of cosines' target (with "
                                        "the hold rule near zero force); 'line' tracks the request along the rings' "
                                        "line at once and turns the line only for the force across it "
-                                       "(flight_controller.allocation, line tracking)")
+                                       "(flight_controller.allocation, line tracking); 'plan' as 'line', but a large "
+                                       "miss across the line takes the ring rates whose path comes nearest the "
+                                       "request within 0.1 s")
     allocation_line_band_n: float = param(17.0, unit="N", min=0.1, max=1000.0,
                                           doc="force design, line tracking: the force across the rings' line the "
                                               "common angle leaves alone (it turns at the slew limit from twice it)")

@@ -388,7 +388,15 @@ _HYST2 = N_CONSTANTS  #: slot of the hysteresis threshold, squared size in Q28
     N_CONSTANTS + 1, N_CONSTANTS + 12)
 N_POLAR_CONSTANTS = N_CONSTANTS + 12
 POLAR_DU_MAX = 2.0  #: per-axis limit of a force request (normalized), beyond the disc's 1 + rho
-POLAR_METHODS = ("exact", "line")
+POLAR_METHODS = ("exact", "line", "plan")
+#: ``method = "plan"``: a miss across the rings' line beyond this many dead bands is planned
+#: (a ratio of integers, which the integer path compares with)
+_PLAN_BAND_NUM, _PLAN_BAND_DEN = 3, 2
+PLAN_BAND_FACTOR = _PLAN_BAND_NUM / _PLAN_BAND_DEN
+#: ``method = "plan"``: ticks each candidate's straight path is followed ahead
+PLAN_HORIZON_TICKS = 10
+#: ``method = "plan"``: each ring's rate of a candidate, in slew steps per tick (each of 3 x 3 pairs)
+PLAN_RATES = (-1, 0, 1)
 #: line tracking keeps the rings' half-difference inside +-(90 deg - 1.15 deg): the rings never quite
 #: align, where the line's representation (c, e) would jump by half a turn
 LINE_SIN_MAX = math.cos(0.02)
@@ -413,11 +421,15 @@ class PolarAllocation:
         ``method = "exact"``: request size (normalized force) below which the applied force's
         direction is kept. ``method = "line"``: the dead band of the force across the rings' line
         (normalized) below which their common angle holds. In [0, 1].
-    method : {"exact", "line"}
+    method : {"exact", "line", "plan"}
         ``"exact"``: the law of cosines' target, then the coordinated slew (:func:`coordinated_step`).
         ``"line"``: line tracking (:meth:`allocate` with the slew step): the rings' half-difference
         sets the force along their line at once, their common angle turns towards the exact
         solution only while the force across the line misses by more than ``hysteresis``.
+        ``"plan"``: line tracking, except that a miss across the line beyond
+        :data:`PLAN_BAND_FACTOR` dead bands takes one step of the ring-rate pair (each ring at
+        -1, 0 or +1 slew step per tick) whose straight path comes nearest the request within
+        :data:`PLAN_HORIZON_TICKS` ticks (:meth:`_plan`).
     """
 
     force_ratio: float
@@ -433,7 +445,7 @@ class PolarAllocation:
             raise ValueError(f"allocation.hysteresis = {h!r}: must be in [0, 1] (normalized force)")
         if self.method not in POLAR_METHODS:
             raise ValueError(f"allocation.method = {self.method!r}: must be one of {list(POLAR_METHODS)}")
-        if self.method == "line" and not (h > 0.0 and abs(1.0 - rho) > 1e-3):
+        if self.method != "exact" and not (h > 0.0 and abs(1.0 - rho) > 1e-3):
             raise ValueError(f"allocation: line tracking needs hysteresis > 0 and unequal pairs (rho = {rho!r}, "
                              f"hysteresis = {h!r})")
         u = tuple(float(x) for x in self.u_trim_rad)
@@ -459,7 +471,7 @@ class PolarAllocation:
         each within ``max_step_rad`` (rad per tick) of ``u_now_rad``."""
         rho = self.force_ratio
         t = self._f0 + np.clip(np.asarray(du, dtype=float), -POLAR_DU_MAX, POLAR_DU_MAX)
-        if self.method == "line":
+        if self.method != "exact":
             return self._track_line(t, u_now_rad, max_step_rad)
         r2 = float(t @ t)
         if r2 < self.hysteresis ** 2:
@@ -500,6 +512,8 @@ class PolarAllocation:
         c = float(u_now_rad[0]) + e
         r2 = float(t @ t)
         across = abs(float(t @ _v(c)) - omr * math.cos(e))  # miss across the line, kept as it is
+        if self.method == "plan" and across > PLAN_BAND_FACTOR * h:
+            return self._plan(t, u_now_rad, step)
         dc = 0.0
         if math.sqrt(r2) > abs(omr) and across > h:
             s2 = min(max((r2 - omr * omr) / (4.0 * rho), 0.0), LINE_SIN_MAX ** 2)
@@ -521,6 +535,29 @@ class PolarAllocation:
         room = step - abs(dc)
         e += min(max(e_t - e, -room), room)
         return np.array([_wrap_2pi(c - e), _wrap_2pi(c + e + math.pi)])
+
+
+    def _plan(self, t, u_now_rad, step: float) -> np.ndarray:
+        """One step of the ring-rate pair (r_f, r_a) in :data:`PLAN_RATES`^2 (slew steps per tick)
+        whose straight path u + k (r_f, r_a) step, k = 1 .. :data:`PLAN_HORIZON_TICKS`, comes
+        nearest the request: min over the pair of min over k of |F - T|^2 (the first pair in
+        row-major order wins a tie); float reference of :func:`_plan_bam`.
+
+        .. math:: (r_f, r_a) = \\arg\\min \\min_k |v(u_f + k r_f s) + \\rho v(u_a + k r_a s) - T|^2
+        """
+        rho = self.force_ratio
+        k = np.arange(1, PLAN_HORIZON_TICKS + 1, dtype=float)
+        u0, u1 = float(u_now_rad[0]), float(u_now_rad[1])
+        best, pick = math.inf, (0, 0)
+        for r0 in PLAN_RATES:
+            x0 = u0 + r0 * step * k
+            for r1 in PLAN_RATES:
+                x1 = u1 + r1 * step * k
+                cost = float(np.min((-np.sin(x0) - rho * np.sin(x1) - t[0]) ** 2
+                                    + (-np.cos(x0) - rho * np.cos(x1) - t[1]) ** 2))
+                if cost < best:
+                    best, pick = cost, (r0, r1)
+        return np.array([_wrap_2pi(u0 + pick[0] * step), _wrap_2pi(u1 + pick[1] * step)])
 
 
 def coordinated_step(u_rad, target_rad, max_step_rad) -> np.ndarray:
@@ -575,7 +612,7 @@ def _travel(d0, d1):
 def allocate_polar_bam(d0, d1, u0, u1, k):
     """Ring angles (binary) for the force request F_0 + (d0, d1) (du format), from the applied
     angles (u0, u1); ``k`` the polar :attr:`FixedAllocation.constants` (limit in ``k[16]``)."""
-    if k[_METHOD] == 1:
+    if k[_METHOD] >= 1:
         return _allocate_line_bam(d0, d1, u0, u1, k)
     ty, tz, r2 = _request_bam(d0, d1, k)
     if r2 < k[_HYST2]:
@@ -652,6 +689,44 @@ def _sbam(a):
 
 
 @numba.njit(cache=True)
+def _plan_bam(ty, tz, u0, u1, k):
+    """:meth:`PolarAllocation._plan` in integers: the request (ty, tz) in the force format, the
+    applied angles and the slew step (``k[_STEP]``) binary; the next ring angles (binary)."""
+    step = k[_STEP]
+    rho = k[_RHO]
+    n = PLAN_HORIZON_TICKS
+    to_force = UNIT_FRAC - FORCE_FRAC
+    # each ring's force along its three paths: v(u + r k step) in the force format (the aft pair's times rho)
+    fy0 = np.empty((3, n), dtype=np.int64)
+    fz0 = np.empty((3, n), dtype=np.int64)
+    fy1 = np.empty((3, n), dtype=np.int64)
+    fz1 = np.empty((3, n), dtype=np.int64)
+    for i in range(3):
+        r = np.int64(i - 1)
+        for j in range(n):
+            c0, s0 = sincos_bam((u0 + r * (j + 1) * step) & _MASK)
+            c1, s1 = sincos_bam((u1 + r * (j + 1) * step) & _MASK)
+            fy0[i, j] = -_round_shift(s0, to_force)
+            fz0[i, j] = -_round_shift(c0, to_force)
+            fy1[i, j] = -_round_shift(rho * s1, UNIT_FRAC)
+            fz1[i, j] = -_round_shift(rho * c1, UNIT_FRAC)
+    best = np.int64(-1)
+    p0 = np.int64(0)
+    p1 = np.int64(0)
+    for i in range(3):
+        for i1 in range(3):
+            for j in range(n):
+                ey = fy0[i, j] + fy1[i1, j] - ty
+                ez = fz0[i, j] + fz1[i1, j] - tz
+                cost = ey * ey + ez * ez  # |e| < 2^31 in Q28: the squares fit int64
+                if best < 0 or cost < best:
+                    best = cost
+                    p0 = np.int64(i - 1)
+                    p1 = np.int64(i1 - 1)
+    return (u0 + p0 * step) & _MASK, (u1 + p1 * step) & _MASK
+
+
+@numba.njit(cache=True)
 def _allocate_line_bam(d0, d1, u0, u1, k):
     """Line tracking in integers (:meth:`PolarAllocation.allocate` with ``method = "line"``): the
     next ring angles (binary), each within ``k[_STEP]`` of (u0, u1)."""
@@ -670,6 +745,8 @@ def _allocate_line_bam(d0, d1, u0, u1, k):
     t_size = isqrt(r2 << FORCE_FRAC)
     dc = np.int64(0)
     h = k[_DEAD]
+    if k[_METHOD] == 2 and _PLAN_BAND_DEN * across > _PLAN_BAND_NUM * h:
+        return _plan_bam(ty, tz, u0, u1, k)
     if t_size > k[_OMR_ABS] and across > h:
         s2 = _limit(_round_shift((r2 - k[_OMR2]) * k[_INV4RHO], FORCE_FRAC), np.int64(0), k[_SIN2_MAX])
         sn = isqrt(s2 << FORCE_FRAC)

@@ -80,7 +80,7 @@ def paper_combined():
 
 
 def test_paper_profile_force_design_takes_most_of_the_combined_disturbances(paper_combined):
-    """README (20 seeds): median suppression 76 % (p10-p90 63-80 %), controlled peak 0.175 m; the
+    """README (20 seeds): median suppression 76 % (p10-p90 62-80 %), controlled peak 0.163 m; the
     bounds below are the line-tracking design's floor (the exact allocation gave 60 %)."""
     on, off = paper_combined
     s = sorted(suppression(a, b) for a, b in zip(on, off))
@@ -91,7 +91,7 @@ def test_paper_profile_force_design_takes_most_of_the_combined_disturbances(pape
 
 
 def test_paper_profile_force_design_holds_the_bow_wave_and_the_wake():
-    """README: bow wave 74 % (0.146 m, inside Rc); wake held within 17 mm (median of 20 seeds) on
+    """README: bow wave 75 % (0.145 m, inside Rc); wake held within 17 mm (median of 20 seeds) on
     noisy sensors."""
     bow = load_config(CONFIG_DIR / "scenarios" / "bow_wave.toml", profile="paper")
     on, off = simulate(bow, control=True), simulate(bow, control=False)
@@ -102,7 +102,7 @@ def test_paper_profile_force_design_holds_the_bow_wave_and_the_wake():
 
 
 @pytest.mark.xfail(strict=True, reason="paper profile, force design at fins.force_scale = 1: median 76 % on combined, "
-                                       "controlled peak 0.175 m (README); k = 1.25-1.3 reaches 80 % but not 0.1 m with this "
+                                       "controlled peak 0.163 m (README); k = 1.25-1.3 reaches 80 % but not 0.1 m with this "
                                        "design (README, authority map)")
 def test_paper_goal_in_the_paper_profile(paper_combined):
     on, off = paper_combined
