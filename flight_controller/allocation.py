@@ -696,13 +696,14 @@ def _plan_bam(ty, tz, u0, u1, k):
     rho = k[_RHO]
     n = PLAN_HORIZON_TICKS
     to_force = UNIT_FRAC - FORCE_FRAC
-    # each ring's force along its three paths: v(u + r k step) in the force format (the aft pair's times rho)
-    fy0 = np.empty((3, n), dtype=np.int64)
-    fz0 = np.empty((3, n), dtype=np.int64)
-    fy1 = np.empty((3, n), dtype=np.int64)
-    fz1 = np.empty((3, n), dtype=np.int64)
-    for i in range(3):
-        r = np.int64(i - 1)
+    m = len(PLAN_RATES)
+    # each ring's force along its paths: v(u + r k step) in the force format (the aft pair's times rho)
+    fy0 = np.empty((m, n), dtype=np.int64)
+    fz0 = np.empty((m, n), dtype=np.int64)
+    fy1 = np.empty((m, n), dtype=np.int64)
+    fz1 = np.empty((m, n), dtype=np.int64)
+    for i in range(m):
+        r = np.int64(PLAN_RATES[i])
         for j in range(n):
             c0, s0 = sincos_bam((u0 + r * (j + 1) * step) & _MASK)
             c1, s1 = sincos_bam((u1 + r * (j + 1) * step) & _MASK)
@@ -713,16 +714,16 @@ def _plan_bam(ty, tz, u0, u1, k):
     best = np.int64(-1)
     p0 = np.int64(0)
     p1 = np.int64(0)
-    for i in range(3):
-        for i1 in range(3):
+    for i in range(m):
+        for i1 in range(m):
             for j in range(n):
                 ey = fy0[i, j] + fy1[i1, j] - ty
                 ez = fz0[i, j] + fz1[i1, j] - tz
                 cost = ey * ey + ez * ez  # |e| < 2^31 in Q28: the squares fit int64
                 if best < 0 or cost < best:
                     best = cost
-                    p0 = np.int64(i - 1)
-                    p1 = np.int64(i1 - 1)
+                    p0 = np.int64(PLAN_RATES[i])
+                    p1 = np.int64(PLAN_RATES[i1])
     return (u0 + p0 * step) & _MASK, (u1 + p1 * step) & _MASK
 
 
