@@ -705,6 +705,9 @@ def _plan_bam(ty, tz, u0, u1, k):
     for i in range(m):
         r = np.int64(PLAN_RATES[i])
         for j in range(n):
+            if r == 0 and j > 0:  # a ring at rest: the same force all along
+                fy0[i, j], fz0[i, j], fy1[i, j], fz1[i, j] = fy0[i, 0], fz0[i, 0], fy1[i, 0], fz1[i, 0]
+                continue
             c0, s0 = sincos_bam((u0 + r * (j + 1) * step) & _MASK)
             c1, s1 = sincos_bam((u1 + r * (j + 1) * step) & _MASK)
             fy0[i, j] = -_round_shift(s0, to_force)
