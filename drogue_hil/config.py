@@ -166,7 +166,9 @@ class Turbulence:
 class Fins:
     table: str = param("aero/strake_fins.csv", doc="fin-increment table (CSV long format), relative to configs/")
     servo_tau_s: float = param(0.02, unit="s", min=1e-4, max=1.0, doc="servo first-order lag")
-    servo_rate_max_deg_s: float = param(400.0, unit="deg/s", min=1.0, max=10_000.0, doc="servo slew limit (paper)")
+    servo_rate_max_deg_s: float = param(400.0, unit="deg/s", min=1.0, max=3600.0,
+                                        doc="servo slew limit (paper: 400 deg/s); the design writes it into the "
+                                            "gains file, whose law then slews at the same rate")
     encoder_bits: int = param(12, min=4, max=24, doc="shaft encoder resolution")
     trim_relative_deg: float = param(90.0, unit="deg", min=1.0, max=179.0,
                                      doc="design trim: aft minus forward ring angle, resultant vertical")

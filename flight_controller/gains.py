@@ -19,6 +19,7 @@ errors). ``n`` states, ``p`` inputs, ``m_g`` measurements in group ``g``::
     x_dev_max = [...]                        # (n,) design envelope of |x - x_trim| (state units)
     lqr_Q = [[...]]                          # (n, n) weights K was designed with (paper 3.4)
     lqr_R = [[...]]                          # (p, p)
+    slew_rate_dps = 400.0                    # optional: the rings' slew limit the design assumed (deg/s)
 
     [group.<g>]                              # one table per group name
     measurement_names = [...]                # (m_g,)
@@ -82,6 +83,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from flight_controller import toml_writer
+from flight_controller.params import slew_rate_range_dps
 from flight_controller.allocation import Allocation, FixedAllocation, PolarAllocation
 from flight_controller.fixedpoint import (
     BAM_DEVIATION_FORMAT,
@@ -167,6 +169,15 @@ def _positive(value: Any, key: str, source: str) -> float:
     if not (math.isfinite(value) and value > 0):
         raise _error(source, key, f"must be finite and > 0, got {value!r}")
     return float(value)
+
+
+def _slew_rate(value: Any, key: str, source: str) -> float:
+    """A slew limit in deg/s within the law's declared range (:attr:`LawParams.slew_rate_dps`)."""
+    lo, hi = slew_rate_range_dps()
+    v = _number(value, key, source)
+    if not lo <= v <= hi:
+        raise _error(source, key, f"must be in [{lo:g}, {hi:g}] deg/s, got {value!r}")
+    return v
 
 
 def _names(value: Any, key: str, source: str, length: int | None = None,
@@ -262,6 +273,9 @@ class Gains:
     #: (n, 2) where the aft pair's couple enters the prediction (polar allocation only; None:
     #: the model has no couple input). Input: :meth:`PolarAllocation.couple` of the applied angles.
     B_couple: np.ndarray | None = None
+    #: the rings' slew limit the design assumed (deg/s; the law's :attr:`LawParams.slew_rate_dps`);
+    #: None: the law's default
+    slew_rate_dps: float | None = None
     source: str = field(default="<memory>", compare=False)
 
     def __post_init__(self):
@@ -292,6 +306,8 @@ class Gains:
         if self.failsafe_group not in names:
             raise _error(src, "meta.failsafe_group",
                          f"{self.failsafe_group!r} is not one of the groups {list(names)}")
+        if self.slew_rate_dps is not None:
+            put("slew_rate_dps", _slew_rate(self.slew_rate_dps, "meta.slew_rate_dps", src))
         if self.B_couple is not None:
             put("B_couple", _array(self.B_couple, (n, 2), "float.B_couple", src))
             if not isinstance(self.allocation, PolarAllocation):
@@ -392,7 +408,7 @@ def from_document(document: Mapping[str, Any], source: str = "<memory>") -> Gain
     unknown = sorted(set(document) - {"meta", "group", "trim", "float", "allocation", "fixed"})
     if unknown:
         raise _error(source, unknown[0], "unknown table (expected meta, group, trim, float, allocation, fixed)")
-    meta = _table(document, "meta", _META_KEYS, source)
+    meta = _table(document, "meta", _META_KEYS, source, optional=("slew_rate_dps",))
     if meta["schema"] != SCHEMA_VERSION or isinstance(meta["schema"], bool):
         raise _error(source, "meta.schema", f"unsupported schema {meta['schema']!r} (expected {SCHEMA_VERSION})")
     names = _names(meta["group_names"], "meta.group_names", source, identifiers=True)
@@ -415,7 +431,7 @@ def from_document(document: Mapping[str, Any], source: str = "<memory>") -> Gain
         input_names=meta["input_names"], x_trim=trim["x_trim"], x_dev_max=meta["x_dev_max"],
         u_trim_rad=trim["u_trim_rad"], A=flt["A"], B=flt["B"], K=flt["K"], groups=tuple(groups),
         failsafe_group=meta["failsafe_group"], lqr_Q=meta["lqr_Q"], lqr_R=meta["lqr_R"],
-        created_by=meta["created_by"], source=source,
+        created_by=meta["created_by"], slew_rate_dps=meta.get("slew_rate_dps"), source=source,
     )
     if "allocation" in document:  # on the validated trim
         polar = isinstance(document["allocation"], Mapping) and document["allocation"].get("kind") == "polar"
@@ -586,6 +602,7 @@ def to_document(gains: Gains) -> dict[str, Any]:
             "input_names": list(gains.input_names), "group_names": list(gains.group_names),
             "failsafe_group": gains.failsafe_group, "x_dev_max": gains.x_dev_max.tolist(),
             "lqr_Q": gains.lqr_Q.tolist(), "lqr_R": gains.lqr_R.tolist(),
+            **({"slew_rate_dps": gains.slew_rate_dps} if gains.slew_rate_dps is not None else {}),
         },
         "group": {
             g.name: {

@@ -10,7 +10,7 @@ fields are declared with :func:`drogue_hil.schema.param`: :func:`drogue_hil.sche
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 from drogue_hil.schema import check_fields, param
 
@@ -40,3 +40,16 @@ class LawParams:
 
     def __post_init__(self):
         check_fields(self)
+
+
+def slew_rate_range_dps() -> tuple[float, float]:
+    """The declared (min, max) of :attr:`LawParams.slew_rate_dps`, deg/s."""
+    f = {f.name: f for f in fields(LawParams)}["slew_rate_dps"]
+    return float(f.metadata["min"]), float(f.metadata["max"])
+
+
+def law_params_for(gains) -> LawParams:
+    """The law's parameters for a gains set: the defaults, with the slew limit the design assumed
+    (``gains.slew_rate_dps``) where the gains file names one."""
+    rate = getattr(gains, "slew_rate_dps", None)
+    return LawParams() if rate is None else LawParams(slew_rate_dps=float(rate))

@@ -76,8 +76,11 @@ def test_force_design_is_stable_on_the_full_plant_and_ships_a_polar_allocation(c
     np.testing.assert_allclose(g.u_trim_rad, r.u_trim)
     # Bryson's rule in the law's unit (the forward pair's force): R = (unit / F_max)^2
     assert g.lqr_R[0, 0] == pytest.approx((r.checks["force_unit_n"] / 50.0) ** 2)
-    with_d = D.design(dataclasses.replace(cfg, design=dataclasses.replace(cfg.design, disturbance_states=True)))
+    assert g.slew_rate_dps == cfg.fins.servo_rate_max_deg_s == 400.0  # the gains carry the rings' slew limit
+    with_d = D.design(dataclasses.replace(cfg, design=dataclasses.replace(cfg.design, disturbance_states=True),
+                                          fins=dataclasses.replace(cfg.fins, servo_rate_max_deg_s=600.0)))
     gd = with_d.gains
+    assert gd.slew_rate_dps == 600.0
     assert gd.n_states == g.n_states + 2 and gd.state_names[-2:] == ("gust_v", "gust_w")
     assert with_d.checks["full_order_closed_loop_radius"] < 1.0
     # the gust states answer the gust: a steady gust to starboard (down) pushes the drogue to

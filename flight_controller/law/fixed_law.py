@@ -26,7 +26,7 @@ from flight_controller.gains import TWO_PI, FixedGains, Gains, quantize
 from flight_controller.law import kernel
 from flight_controller.law.common import (Command, Measurements, RawCommand, fast_command, make_watchdog,
                                           unknown_groups)
-from flight_controller.params import LawParams
+from flight_controller.params import LawParams, law_params_for
 from flight_controller.watchdog import Mode, kernel_stamp
 
 __all__ = ["FixedCore", "FixedLaw", "IngestBuffers", "StepErrorBound", "integer_parameters", "step_error_bound"]
@@ -69,9 +69,12 @@ class FixedCore:
     ----------
     fixed : FixedGains
     params : LawParams, optional
+        The law's parameters; None: :func:`flight_controller.params.law_params_for` the gains (the
+        defaults with the gains file's slew limit).
     """
 
-    def __init__(self, fixed: FixedGains, params: LawParams = LawParams()):
+    def __init__(self, fixed: FixedGains, params: LawParams | None = None):
+        params = law_params_for(fixed.source) if params is None else params
         gains, groups = fixed.source, fixed.groups
         if len(groups) > kernel.MAX_GROUPS:
             raise ValueError(f"{len(groups)} measurement groups: the fixed-point law takes at most {kernel.MAX_GROUPS}")
@@ -238,9 +241,12 @@ class FixedLaw:
     fixed : FixedGains
         From :func:`flight_controller.gains.quantize`.
     params : LawParams, optional
+        The law's parameters; None: :func:`flight_controller.params.law_params_for` the gains (the
+        defaults with the gains file's slew limit).
     """
 
-    def __init__(self, fixed: FixedGains, params: LawParams = LawParams()):
+    def __init__(self, fixed: FixedGains, params: LawParams | None = None):
+        params = law_params_for(fixed.source) if params is None else params
         self.fixed = fixed
         self.params = params
         self.core = core = FixedCore(fixed, params)
@@ -273,7 +279,7 @@ class FixedLaw:
         return self._x_lsb_v
 
     @classmethod
-    def from_gains(cls, gains: Gains, params: LawParams = LawParams()) -> FixedLaw:
+    def from_gains(cls, gains: Gains, params: LawParams | None = None) -> FixedLaw:
         """Quantize ``gains`` and build the law."""
         return cls(quantize(gains), params)
 
@@ -366,7 +372,7 @@ class StepErrorBound:
     u_bam: int
 
 
-def step_error_bound(fixed: FixedGains, params: LawParams = LawParams()) -> StepErrorBound:
+def step_error_bound(fixed: FixedGains, params: LawParams | None = None) -> StepErrorBound:
     """Bound the fixed-vs-float difference after one step from the same state.
 
     Both laws start the tick from the same estimate and last command (the float law's set to the
@@ -380,6 +386,7 @@ def step_error_bound(fixed: FixedGains, params: LawParams = LawParams()) -> Step
     half a binary-angle lsb each for the quantized trim, ``du_max`` and slew step, and a slack
     for the float law's own rounding. The limiter and the clamp do not amplify differences.
     """
+    params = law_params_for(fixed.source) if params is None else params
     g, q = fixed.source, fixed.dequantize()
     lx, lb = fixed.x_fmt.lsb, TWO_PI * 2.0**-fp.BAM_BITS
     X = g.x_dev_max.astype(np.float64)

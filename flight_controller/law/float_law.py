@@ -16,7 +16,7 @@ from flight_controller import allocation as alloc
 from flight_controller import fixedpoint as fp
 from flight_controller.gains import TWO_PI, Gains, GroupSpec
 from flight_controller.law.common import Command, Measurements, make_watchdog, unknown_groups
-from flight_controller.params import LawParams
+from flight_controller.params import LawParams, law_params_for
 from flight_controller.watchdog import Mode, Verdict
 
 __all__ = ["FloatLaw", "angle_diff", "rate_limit_angle", "wrap_angle"]
@@ -45,9 +45,12 @@ class FloatLaw:
     ----------
     gains : Gains
     params : LawParams, optional
+        None: :func:`flight_controller.params.law_params_for` the gains (the defaults with the gains
+        file's slew limit).
     """
 
-    def __init__(self, gains: Gains, params: LawParams = LawParams()):
+    def __init__(self, gains: Gains, params: LawParams | None = None):
+        params = law_params_for(gains) if params is None else params
         self.gains = gains
         self.params = params
         self._step_rad = math.radians(params.slew_rate_dps) * gains.dt_s
