@@ -12,6 +12,7 @@ Set-up of a run, in one place:
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -81,9 +82,25 @@ def make_law(cfg: Config, gains):
     return FixedLaw.from_gains(gains) if cfg.scenario.controller_law == "fixed" else FloatLaw(gains)
 
 
+def slew_mismatch(cfg: Config, gains) -> str | None:
+    """A one-line notice when the law's slew limit (the gains file's, else the law's default) is not
+    the plant's ``fins.servo_rate_max_deg_s``; None when they agree."""
+    from flight_controller.params import law_params_for
+
+    law_dps, plant_dps = law_params_for(gains).slew_rate_dps, cfg.fins.servo_rate_max_deg_s
+    if law_dps == plant_dps:
+        return None
+    return (f"{gains.source}: the law slews at {law_dps:g} deg/s, the plant's rings at fins.servo_rate_max_deg_s = "
+            f"{plant_dps:g} deg/s (run `drogue-hil design` with the same settings for a law that uses them)")
+
+
 def load_controller(cfg: Config):
-    """The flight-controller law of the scenario, from its gains file."""
+    """The flight-controller law of the scenario, from its gains file (warns, :class:`UserWarning`,
+    when the law's slew limit is not the plant's: :func:`slew_mismatch`)."""
     gains = load_gains(cfg)
+    notice = slew_mismatch(cfg, gains)
+    if notice:
+        warnings.warn(notice, stacklevel=2)
     return gains, make_law(cfg, gains)
 
 

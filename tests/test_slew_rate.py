@@ -78,3 +78,17 @@ def test_both_laws_slew_at_the_gains_limit_and_no_faster(rate_dps, make):
 def test_an_explicit_law_parameter_still_wins():
     gains = dataclasses.replace(PAPER, slew_rate_dps=800.0)
     assert _largest_step_deg(FloatLaw(gains, LawParams(slew_rate_dps=400.0))) == pytest.approx(4.0, abs=1e-9)
+
+
+def test_a_run_whose_plant_slews_otherwise_than_its_law_is_told(tmp_path):
+    from drogue_hil.config import load_config, resolve_scenario_path
+    from drogue_hil.simulation import load_controller, slew_mismatch
+
+    cfg = load_config(resolve_scenario_path("wake"), profile="paper")
+    gains, _ = load_controller(cfg)  # the shipped gains: designed for the plant's 400 deg/s
+    assert gains.slew_rate_dps == cfg.fins.servo_rate_max_deg_s and slew_mismatch(cfg, gains) is None
+    fast = load_config(resolve_scenario_path("wake"), profile="paper", overrides=["fins.servo_rate_max_deg_s=900.0"])
+    with pytest.warns(UserWarning, match=r"the law slews at 400 deg/s, the plant's rings at "
+                                         r"fins.servo_rate_max_deg_s = 900 deg/s"):
+        load_controller(fast)
+    assert slew_mismatch(fast, dataclasses.replace(gains, slew_rate_dps=900.0)) is None
