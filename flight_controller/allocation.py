@@ -397,6 +397,10 @@ PLAN_BAND_FACTOR = _PLAN_BAND_NUM / _PLAN_BAND_DEN
 PLAN_HORIZON_TICKS = 10
 #: ``method = "plan"``: each ring's rate of a candidate, in slew steps per tick (each of 3 x 3 pairs)
 PLAN_RATES = (-1, 0, 1)
+#: ``method = "plan"``: when the chosen path comes nearest at its first tick, the first step may be
+#: cut to these quarters of itself (the nearest of the full step and these): a fast servo's whole
+#: step would jump past the request
+PLAN_STEP_QUARTERS = (1, 2, 3)
 #: line tracking keeps the rings' half-difference inside +-(90 deg - 1.15 deg): the rings never quite
 #: align, where the line's representation (c, e) would jump by half a turn
 LINE_SIN_MAX = math.cos(0.02)
@@ -429,7 +433,8 @@ class PolarAllocation:
         ``"plan"``: line tracking, except that a miss across the line beyond
         :data:`PLAN_BAND_FACTOR` dead bands takes one step of the ring-rate pair (each ring at
         -1, 0 or +1 slew step per tick) whose straight path comes nearest the request within
-        :data:`PLAN_HORIZON_TICKS` ticks (:meth:`_plan`).
+        :data:`PLAN_HORIZON_TICKS` ticks, cut to a quarter, half or three quarters where that
+        comes nearer still and the path is nearest at its first tick (:meth:`_plan`).
     """
 
     force_ratio: float
@@ -539,25 +544,41 @@ class PolarAllocation:
 
     def _plan(self, t, u_now_rad, step: float) -> np.ndarray:
         """One step of the ring-rate pair (r_f, r_a) in :data:`PLAN_RATES`^2 (slew steps per tick)
-        whose straight path u + k (r_f, r_a) step, k = 1 .. :data:`PLAN_HORIZON_TICKS`, comes
+        whose straight path u + k (r_f, r_a) step, k = 1 .. :func:`plan_horizon_ticks`, comes
         nearest the request: min over the pair of min over k of |F - T|^2 (the first pair in
-        row-major order wins a tie); float reference of :func:`_plan_bam`.
+        row-major order wins a tie). Where that pair is nearest at k = 1, the step is cut to the
+        nearest of 1, and :data:`PLAN_STEP_QUARTERS` / 4 of itself (the full step wins a tie).
+        Float reference of :func:`_plan_bam`.
 
         .. math:: (r_f, r_a) = \\arg\\min \\min_k |v(u_f + k r_f s) + \\rho v(u_a + k r_a s) - T|^2
         """
         rho = self.force_ratio
-        k = np.arange(1, PLAN_HORIZON_TICKS + 1, dtype=float)
+        k = np.arange(1, plan_horizon_ticks(step) + 1, dtype=float)
         u0, u1 = float(u_now_rad[0]), float(u_now_rad[1])
-        best, pick = math.inf, (0, 0)
+        best, pick, first = math.inf, (0, 0), False
         for r0 in PLAN_RATES:
             x0 = u0 + r0 * step * k
             for r1 in PLAN_RATES:
                 x1 = u1 + r1 * step * k
-                cost = float(np.min((-np.sin(x0) - rho * np.sin(x1) - t[0]) ** 2
-                                    + (-np.cos(x0) - rho * np.cos(x1) - t[1]) ** 2))
-                if cost < best:
-                    best, pick = cost, (r0, r1)
-        return np.array([_wrap_2pi(u0 + pick[0] * step), _wrap_2pi(u1 + pick[1] * step)])
+                miss = (-np.sin(x0) - rho * np.sin(x1) - t[0]) ** 2 + (-np.cos(x0) - rho * np.cos(x1) - t[1]) ** 2
+                j = int(np.argmin(miss))
+                if miss[j] < best:
+                    best, pick, first = float(miss[j]), (r0, r1), j == 0
+        cut = 1.0
+        if first:  # nearest at the first tick: the nearest of the full step and its quarters
+            for q in PLAN_STEP_QUARTERS:
+                x0, x1 = u0 + pick[0] * step * q / 4.0, u1 + pick[1] * step * q / 4.0
+                miss = float((-math.sin(x0) - rho * math.sin(x1) - t[0]) ** 2
+                             + (-math.cos(x0) - rho * math.cos(x1) - t[1]) ** 2)
+                if miss < best:
+                    best, cut = miss, q / 4.0
+        return np.array([_wrap_2pi(u0 + pick[0] * step * cut), _wrap_2pi(u1 + pick[1] * step * cut)])
+
+
+def plan_horizon_ticks(step_rad: float) -> int:
+    """Ticks a planned path is followed: :data:`PLAN_HORIZON_TICKS`, or fewer where the rings would
+    turn more than half a turn (a fast servo's longer path would come round to where it began)."""
+    return min(PLAN_HORIZON_TICKS, max(1, int(math.pi / step_rad + 1e-9))) if step_rad > 0 else PLAN_HORIZON_TICKS
 
 
 def coordinated_step(u_rad, target_rad, max_step_rad) -> np.ndarray:
@@ -694,7 +715,9 @@ def _plan_bam(ty, tz, u0, u1, k):
     applied angles and the slew step (``k[_STEP]``) binary; the next ring angles (binary)."""
     step = k[_STEP]
     rho = k[_RHO]
-    n = PLAN_HORIZON_TICKS
+    n = PLAN_HORIZON_TICKS  # plan_horizon_ticks on the binary step: at most half a turn ahead
+    if step > 0 and _HALF // step < n:
+        n = _HALF // step if _HALF // step > 0 else 1
     to_force = UNIT_FRAC - FORCE_FRAC
     m = len(PLAN_RATES)
     # each ring's force along its paths: v(u + r k step) in the force format (the aft pair's times rho)
@@ -717,6 +740,7 @@ def _plan_bam(ty, tz, u0, u1, k):
     best = np.int64(-1)
     p0 = np.int64(0)
     p1 = np.int64(0)
+    first = False
     for i in range(m):
         for i1 in range(m):
             for j in range(n):
@@ -727,7 +751,23 @@ def _plan_bam(ty, tz, u0, u1, k):
                     best = cost
                     p0 = np.int64(PLAN_RATES[i])
                     p1 = np.int64(PLAN_RATES[i1])
-    return (u0 + p0 * step) & _MASK, (u1 + p1 * step) & _MASK
+                    first = j == 0
+    d0 = p0 * step
+    d1 = p1 * step
+    if first:  # nearest at the first tick: the nearest of the full step and its quarters
+        for q in PLAN_STEP_QUARTERS:
+            q0 = _div_round(p0 * step * q, np.int64(4))
+            q1 = _div_round(p1 * step * q, np.int64(4))
+            c0, s0 = sincos_bam((u0 + q0) & _MASK)
+            c1, s1 = sincos_bam((u1 + q1) & _MASK)
+            ey = -_round_shift(s0, to_force) - _round_shift(rho * s1, UNIT_FRAC) - ty
+            ez = -_round_shift(c0, to_force) - _round_shift(rho * c1, UNIT_FRAC) - tz
+            cost = ey * ey + ez * ez
+            if cost < best:
+                best = cost
+                d0 = q0
+                d1 = q1
+    return (u0 + d0) & _MASK, (u1 + d1) & _MASK
 
 
 @numba.njit(cache=True)
