@@ -13,6 +13,7 @@ import dataclasses
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from test_allocation_line import (DU_MAX_RAW, HYST, LINE, RHO, STEP, STEP_RAW, TRIM, TURN, _gains_with,
@@ -127,16 +128,24 @@ def _near_a_plan_tie(t, u, margin, step=STEP) -> bool:
     return cuts[1] - cuts[0] < margin
 
 
+FAST = math.radians(27.0)  # 2700 deg/s at 100 Hz
+STEPS = {"400 deg/s": (STEP_RAW, K_PLAN),
+         "2700 deg/s": (to_raw(FAST), FixedAllocation.from_float(PLAN).with_limit(DU_MAX_RAW, to_raw(FAST)))}
+K_FAST = STEPS["2700 deg/s"][1]
+
+
+@pytest.mark.parametrize("servo", sorted(STEPS))
 @settings(max_examples=100, deadline=None)
-@given(forces, forces, angles, angles)
-def test_integer_plan_matches_the_float_reference(d0, d1, u0, u1):
+@given(d0=forces, d1=forces, u0=angles, u1=angles)
+def test_integer_plan_matches_the_float_reference(servo, d0, d1, u0, u1):
+    step_raw, k = STEPS[servo]
     raw = (to_raw(d0), to_raw(d1))
     now_raw = (to_raw(u0) % TURN, to_raw(u1) % TURN)
-    got = np.array(allocate_polar_bam(*raw, *now_raw, K_PLAN))
+    got = np.array(allocate_polar_bam(*raw, *now_raw, k))
     assert np.all((0 <= got) & (got < TURN))
     t = PLAN.trim_force + np.clip(rad(raw), -POLAR_DU_MAX, POLAR_DU_MAX)
-    if not _near_a_plan_tie(t, rad(now_raw), 1e-6):
-        want = PLAN.allocate(rad(raw), rad(now_raw), STEP)
+    if not _near_a_plan_tie(t, rad(now_raw), 1e-6, rad(step_raw)):
+        want = PLAN.allocate(rad(raw), rad(now_raw), rad(step_raw))
         assert np.max(np.abs(wrap_pi(rad(got) - want))) < 2e-6
 
 
@@ -168,10 +177,6 @@ def test_a_fast_servo_plans_over_half_a_turn_at_most():
     assert plan_horizon_ticks(math.radians(36.0)) == 5  # 3600 deg/s: 180 deg ahead, not a whole turn
 
 
-FAST = math.radians(27.0)  # 2700 deg/s at 100 Hz
-K_FAST = FixedAllocation.from_float(PLAN).with_limit(DU_MAX_RAW, to_raw(FAST))
-
-
 def test_a_fast_servo_cuts_its_step_instead_of_jumping_past_the_request():
     """A large force whose request has turned 0.55 of a fast step (both rings together, across
     the rings' line): the whole step overshoots by 0.45 and is still the best whole step; the plan
@@ -187,14 +192,3 @@ def test_a_fast_servo_cuts_its_step_instead_of_jumping_past_the_request():
     raw = allocate_polar_bam(*(to_raw(x) for x in t - PLAN.trim_force), *(to_raw(x) % TURN for x in u), K_FAST)
     assert np.max(np.abs(wrap_pi(rad(np.array(raw)) - got))) < 2e-6  # the integer twin cuts it too
 
-
-@settings(max_examples=100, deadline=None)
-@given(forces, forces, angles, angles)
-def test_integer_plan_matches_the_float_reference_at_a_fast_servo(d0, d1, u0, u1):
-    raw = (to_raw(d0), to_raw(d1))
-    now_raw = (to_raw(u0) % TURN, to_raw(u1) % TURN)
-    got = np.array(allocate_polar_bam(*raw, *now_raw, K_FAST))
-    t = PLAN.trim_force + np.clip(rad(raw), -POLAR_DU_MAX, POLAR_DU_MAX)
-    want = PLAN.allocate(rad(raw), rad(now_raw), rad(to_raw(FAST)))
-    if not _near_a_plan_tie(t, rad(now_raw), 1e-6, rad(to_raw(FAST))):
-        assert np.max(np.abs(wrap_pi(rad(got) - want))) < 2e-6
