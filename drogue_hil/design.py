@@ -575,7 +575,8 @@ def design_force(cfg: Config, progress=None) -> DesignResult:
     gains = Gains(
         dt_s=dt, state_names=names, state_units=("-",) * (order + n_d), input_names=("f_y", "f_z"),
         x_trim=np.zeros(order + n_d), x_dev_max=x_dev_max, u_trim_rad=u0, A=A, B=B, K=Kf, groups=tuple(groups),
-        failsafe_group="dgps", slew_rate_dps=cfg.fins.servo_rate_max_deg_s, lqr_Q=Qa, lqr_R=R, created_by="drogue-hil design 2 (force input)",
+        failsafe_group="dgps", slew_rate_dps=cfg.fins.servo_rate_max_deg_s, lqr_Q=Qa, lqr_R=R,
+        created_by="drogue-hil design 2 (force input)",
         allocation=PolarAllocation(fi.force_ratio, tuple(float(v) for v in u0),
                                    min(hyst if d.allocation_method == "exact" else d.allocation_line_band_n / fi.unit_n,
                                        1.0), d.allocation_method),

@@ -717,7 +717,7 @@ def _plan_bam(ty, tz, u0, u1, k):
     rho = k[_RHO]
     n = PLAN_HORIZON_TICKS  # plan_horizon_ticks on the binary step: at most half a turn ahead
     if step > 0 and _HALF // step < n:
-        n = _HALF // step if _HALF // step > 0 else 1
+        n = _HALF // step  # >= 4: the step is below 2^29 (with_limit)
     to_force = UNIT_FRAC - FORCE_FRAC
     m = len(PLAN_RATES)
     # each ring's force along its paths: v(u + r k step) in the force format (the aft pair's times rho)

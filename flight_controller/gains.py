@@ -83,7 +83,6 @@ from typing import Any, Mapping
 import numpy as np
 
 from flight_controller import toml_writer
-from flight_controller.params import slew_rate_range_dps
 from flight_controller.allocation import Allocation, FixedAllocation, PolarAllocation
 from flight_controller.fixedpoint import (
     BAM_DEVIATION_FORMAT,
@@ -96,6 +95,7 @@ from flight_controller.fixedpoint import (
     quantize as quantize_values,
     rad_to_bam,
 )
+from flight_controller.params import slew_rate_range_dps
 
 SCHEMA_VERSION = 1
 WORD_BITS = 32
