@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -92,3 +93,24 @@ def test_a_run_whose_plant_slews_otherwise_than_its_law_is_told(tmp_path):
                                          r"fins.servo_rate_max_deg_s = 900 deg/s"):
         load_controller(fast)
     assert slew_mismatch(fast, dataclasses.replace(gains, slew_rate_dps=900.0)) is None
+
+
+def test_a_campaign_over_the_slew_limit_draws_suppression_against_it(tmp_path):
+    import warnings as _warnings
+
+    from drogue_hil.campaign.engine import run_campaign
+    from drogue_hil.campaign.spec import parse_spec, plan
+
+    spec = tmp_path / "rate.toml"
+    spec.write_text('[campaign]\nname = "rate"\nscenario = "turbulence"\nseeds = [1, 1]\ncontrol = [true, false]\n'
+                    'mode = "simulate"\nduration_s = 0.5\nprofile = "paper"\n[grid]\n'
+                    '"fins.servo_rate_max_deg_s" = [400.0, 800.0]\n')
+    # the shipped gains for both points (no design): the 800 deg/s point warns of the mismatch
+    p = plan(parse_spec(spec), sets=["design.gains_file=gains/paper.toml"])
+    with _warnings.catch_warnings():
+        _warnings.simplefilter("ignore", UserWarning)
+        s = run_campaign(p, tmp_path / "out", workers=0, quiet=True)
+    assert s["completed"] == 4
+    drawn = {Path(f).name: Path(f) for f in s["plots"]}
+    assert "servo_rate.png" in drawn and "authority.png" not in drawn
+    assert drawn["servo_rate.png"].stat().st_size > 10_000

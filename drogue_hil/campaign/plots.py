@@ -31,12 +31,15 @@ def draw(out_dir: Path, plan: Plan, rows: list[dict]) -> list[Path]:
     import matplotlib.pyplot as plt
 
     out = [peaks(out_dir / "peaks.png", plan, rows, plt), capture(out_dir / "capture.png", plan, rows, plt)]
-    if FORCE_KEY in plan.grid_keys and True in plan.spec.control and False in plan.spec.control:
-        out.append(authority(out_dir / "authority.png", plan, rows, plt))
+    if True in plan.spec.control and False in plan.spec.control:
+        for key, (name, x_of, x_label, title) in SWEEPS.items():
+            if key in plan.grid_keys:
+                out.append(sweep(out_dir / name, plan, rows, plt, key, x_of, x_label, title))
     return out
 
 
 FORCE_KEY = "fins.force_scale"
+RATE_KEY = "fins.servo_rate_max_deg_s"
 
 
 def disc_force_n(cfg) -> float:
@@ -50,14 +53,15 @@ def disc_force_n(cfg) -> float:
     return float(sum(pair_force_coefficients(load_fin_table(cfg))) * q * cfg.drogue.reference_area_m2)
 
 
-def authority(path: Path, plan: Plan, rows: list[dict], plt) -> Path:
-    """The authority map: median suppression (p10-p90 bars) and the controlled capture rate
-    against the fins' force (N), one line per combination of the other grid keys."""
+def sweep(path: Path, plan: Plan, rows: list[dict], plt, key: str, x_of, x_label: str, title: str) -> Path:
+    """Median suppression (p10-p90 bars) and the controlled capture rate against ``x_of(config)``
+    of the grid key ``key`` (e.g. the fins' force in N), one line per combination of the other
+    grid keys; a dotted line where that grid point has no suppression (no controller)."""
     points = plan.spec.grid_points()
     groups = stats.groups(rows, points, list(plan.spec.control))
-    others = [k for k in plan.grid_keys if k != FORCE_KEY]
+    others = [k for k in plan.grid_keys if k != key]
     short = _short_keys(plan.grid_keys)
-    force = {i: disc_force_n(c) for i, c in enumerate(plan.configs)}
+    force = {i: x_of(c) for i, c in enumerate(plan.configs)}
     lines: dict[tuple, list] = {}
     for g in groups:
         p = g["params"]
@@ -81,21 +85,29 @@ def authority(path: Path, plan: Plan, rows: list[dict], plt) -> Path:
             if not g.get("suppression"):
                 a1.axvline(f_failed, color=f"C{n}", ls=":", lw=1)
     a1.axhline(0.0, color="k", lw=0.8)
-    a1.set_xlabel("fin force, sum of both pairs (N)")
+    a1.set_xlabel(x_label)
     a1.set_ylabel("suppression of the peak radial deviation (%)")
-    a1.set_title("median, p10-p90 (dotted: no controller for that force)", fontsize=9)
-    a2.set_xlabel("fin force, sum of both pairs (N)")
+    a1.set_title("median, p10-p90 (dotted: no controller there)", fontsize=9)
+    a2.set_xlabel(x_label)
     a2.set_ylabel("capture rate with control (%)")
     a2.set_ylim(-5, 105)
     for a in (a1, a2):
         a.grid(True, alpha=0.3)
     a1.legend(fontsize=8)
-    fig.suptitle(f"{plan.spec.name}: authority map ({plan.profile} profile, {plan.configs[0].meta.name}, "
+    fig.suptitle(f"{plan.spec.name}: {title} ({plan.profile} profile, {plan.configs[0].meta.name}, "
                  f"seeds {plan.spec.seeds[0]}-{plan.spec.seeds[1]})", fontsize=10)
     fig.tight_layout(rect=(0, 0, 1, 0.93))
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+#: grid keys drawn as a sweep: file, the x value of a grid point's config, x label, title
+SWEEPS = {
+    FORCE_KEY: ("authority.png", disc_force_n, "fin force, sum of both pairs (N)", "authority map"),
+    RATE_KEY: ("servo_rate.png", lambda cfg: cfg.fins.servo_rate_max_deg_s, "rings' slew limit (deg/s)",
+               "servo rate"),
+}
 
 
 def peaks(path: Path, plan: Plan, rows: list[dict], plt) -> Path:
