@@ -51,5 +51,4 @@ def slew_rate_range_dps() -> tuple[float, float]:
 def law_params_for(gains) -> LawParams:
     """The law's parameters for a gains set: the defaults, with the slew limit the design assumed
     (``gains.slew_rate_dps``) where the gains file names one."""
-    rate = getattr(gains, "slew_rate_dps", None)
-    return LawParams() if rate is None else LawParams(slew_rate_dps=float(rate))
+    return LawParams() if gains.slew_rate_dps is None else LawParams(slew_rate_dps=float(gains.slew_rate_dps))

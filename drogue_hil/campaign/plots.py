@@ -61,14 +61,14 @@ def sweep(path: Path, plan: Plan, rows: list[dict], plt, key: str, x_of, x_label
     groups = stats.groups(rows, points, list(plan.spec.control))
     others = [k for k in plan.grid_keys if k != key]
     short = _short_keys(plan.grid_keys)
-    force = {i: x_of(c) for i, c in enumerate(plan.configs)}
+    x_at = {i: x_of(c) for i, c in enumerate(plan.configs)}
     lines: dict[tuple, list] = {}
     for g in groups:
         p = g["params"]
         if not p["control"]:
             continue
         i = next(j for j, pt in enumerate(points) if all(pt[k] == p[k] for k in pt))
-        lines.setdefault(tuple(p[k] for k in others), []).append((force[i], g))
+        lines.setdefault(tuple(p[k] for k in others), []).append((x_at[i], g))
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(10.0, 4.0))
     for n, (key, entries) in enumerate(sorted(lines.items(), key=lambda kv: str(kv[0]))):
         entries.sort(key=lambda e: e[0])
@@ -81,9 +81,9 @@ def sweep(path: Path, plan: Plan, rows: list[dict], plt, key: str, x_of, x_label
             hi = np.array([100 * e[1]["suppression"]["p90"] for e in ok])
             a1.errorbar(f, med, yerr=[med - lo, hi - med], fmt="o-", color=f"C{n}", capsize=3, label=label)
             a2.plot(f, [100 * e[1]["capture_rate"] for e in ok], "o-", color=f"C{n}", label=label)
-        for f_failed, g in entries:
+        for x_failed, g in entries:
             if not g.get("suppression"):
-                a1.axvline(f_failed, color=f"C{n}", ls=":", lw=1)
+                a1.axvline(x_failed, color=f"C{n}", ls=":", lw=1)
     a1.axhline(0.0, color="k", lw=0.8)
     a1.set_xlabel(x_label)
     a1.set_ylabel("suppression of the peak radial deviation (%)")
